@@ -1,0 +1,104 @@
+"""Oriented points (paper section 3, step 0): positions with unit surface normals, and how to get them."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from opgrasp.errors import OpgraspError
+from opgrasp.planner.config import SamplingConfig
+
+
+@dataclass(frozen=True)
+class OrientedCloud:
+    """points : (n, 3) float, m, object frame; normals : (n, 3) float, unit, outward, object frame."""
+
+    points: np.ndarray
+    normals: np.ndarray
+
+    def __post_init__(self):
+        p = np.asarray(self.points, dtype=float)
+        n = np.asarray(self.normals, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
+            raise OpgraspError(f"oriented points must be N x 6 (x y z nx ny nz); got points {p.shape}, normals {n.shape}")
+        if len(p) == 0:
+            raise OpgraspError("the point cloud is empty; give at least a few hundred oriented points")
+        if not (np.isfinite(p).all() and np.isfinite(n).all()):
+            bad = int((~np.isfinite(np.hstack([p, n])).all(axis=1)).sum())
+            raise OpgraspError(f"the point cloud has {bad} rows with NaN or inf; remove them before planning")
+        length = np.linalg.norm(n, axis=1)
+        if (length < 1e-6).any():
+            raise OpgraspError(f"{int((length < 1e-6).sum())} normals have zero length; "
+                               "every point needs a surface normal (estimate normals first)")
+        object.__setattr__(self, "points", p)
+        object.__setattr__(self, "normals", n / length[:, None])
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def transformed(self, transform: np.ndarray) -> "OrientedCloud":
+        """The cloud moved by a 4x4 rigid transform."""
+        t = np.asarray(transform, dtype=float)
+        return OrientedCloud(self.points @ t[:3, :3].T + t[:3, 3], self.normals @ t[:3, :3].T)
+
+
+def _rng(seed) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def sample_cloud(mesh: trimesh.Trimesh, config: SamplingConfig = SamplingConfig(), *, seed=0) -> OrientedCloud:
+    """Area-weighted surface samples with their face normals, plus the paper's Gaussian noise.
+
+    Normal noise: a Gaussian tangent offset of `normal_noise_sigma` (rad) per tangent axis, then
+    renormalised; position noise: isotropic Gaussian of `position_noise_sigma` (m) per axis.
+    """
+    rng = _rng(seed)
+    points, faces = trimesh.sample.sample_surface(mesh, config.points_count, seed=rng)
+    normals = np.asarray(mesh.face_normals[faces], dtype=float)
+    if config.normal_noise_sigma > 0:
+        offset = rng.normal(scale=config.normal_noise_sigma, size=normals.shape)
+        offset -= np.sum(offset * normals, axis=1, keepdims=True) * normals  # tangent part only
+        normals = normals + offset
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    if config.position_noise_sigma > 0:
+        points = points + rng.normal(scale=config.position_noise_sigma, size=points.shape)
+    return OrientedCloud(np.asarray(points, dtype=float), normals)
+
+
+def load_points(path: str | Path) -> OrientedCloud:
+    """Oriented points from `.npy` / `.npz` (N x 6) or a PLY with normals."""
+    path = Path(path)
+    if not path.is_file():
+        raise OpgraspError(f"points file not found: {path}; check the path given to --points")
+    suffix = path.suffix.lower()
+    if suffix in (".npy", ".npz"):
+        try:
+            data = np.load(path)
+        except Exception as exc:
+            raise OpgraspError(f"cannot read {path}: {exc}; save an N x 6 float array with numpy.save")
+        if suffix == ".npz":
+            keys = list(data.keys())
+            if "points" in keys and "normals" in keys:
+                return OrientedCloud(data["points"], data["normals"])
+            if len(keys) != 1:
+                raise OpgraspError(f"{path} holds {keys}; give one N x 6 array or 'points' and 'normals'")
+            data = data[keys[0]]
+        data = np.asarray(data, dtype=float)
+        if data.ndim != 2 or data.shape[1] != 6:
+            raise OpgraspError(f"{path} holds an array of shape {data.shape}; expected N x 6 (x y z nx ny nz)")
+        return OrientedCloud(data[:, :3], data[:, 3:])
+    if suffix == ".ply":
+        try:
+            cloud = trimesh.load(path)
+        except Exception as exc:
+            raise OpgraspError(f"cannot read {path}: {exc}")
+        points = np.asarray(getattr(cloud, "vertices", np.zeros((0, 3))), dtype=float)
+        attrs = getattr(cloud, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
+        if attrs is None or not {"nx", "ny", "nz"} <= set(attrs.dtype.names or ()):
+            raise OpgraspError(f"{path} has no per-vertex normals (nx, ny, nz); "
+                               "oriented points need normals (a raw cloud needs normal estimation first)")
+        normals = np.column_stack([attrs["nx"], attrs["ny"], attrs["nz"]]).astype(float)
+        return OrientedCloud(points, normals)
+    raise OpgraspError(f"unsupported points file '{suffix}'; use .npy / .npz (N x 6) or .ply with normals")

@@ -1,0 +1,84 @@
+"""Every tunable number of the planner, with the paper's value (or our stated choice) as default.
+
+SI units inside (m, rad). `dataclasses.asdict(config)` is written into every grasp file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from opgrasp.errors import OpgraspError
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """How a mesh becomes oriented points (paper section 6)."""
+
+    points_count: int = 8400            # paper: 8,400 (box), 10,800 (cylinder)
+    # The paper adds normally distributed noise "up to" 10 deg / 5 mm. We read "up to" as 2 sigma
+    # (95 % of samples within the bound), so the sigmas below are half the paper's bounds.
+    normal_noise_sigma: float = 5.0 * DEG   # rad, per tangent axis
+    position_noise_sigma: float = 0.0025    # m, per axis
+
+    def __post_init__(self):
+        if self.points_count < 1:
+            raise OpgraspError(f"points count must be >= 1, got {self.points_count}; pass --points-count N")
+        if self.normal_noise_sigma < 0 or self.position_noise_sigma < 0:
+            raise OpgraspError("noise must be >= 0; pass --normal-noise-deg / --position-noise-mm >= 0")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Hough, voxel, pruning, search and ranking parameters (paper sections 4-5)."""
+
+    # -- planarity Hough transform (4): coarse bins; the paper gives no sizes, these are ours.
+    theta_bin: float = 45.0 * DEG       # rad; 45 deg keeps a 5-deg-noisy face inside one bin
+    phi_bin: float = 45.0 * DEG         # rad
+    rho_bin: float = 0.03               # m
+    min_bin_votes_frac: float = 0.005   # bins with fewer votes (share of all points) are noise
+    lmeds_trials: int = 64              # random subsets for the LMedS (minimum-volume) fit
+    plane_max_sigma: float = 0.22       # bin widths: largest robust sigma of a plane cluster
+    curve_max_sigma: float = 0.30       # bin widths: 2nd sigma of a cylinder's curve
+    # -- voxel integration (5.1.2)
+    voxel_size: float = 0.010           # m; paper: 10 mm, the position error the hand tolerates
+    voxel_min_points: int = 2           # fewer points: too little evidence for a normal
+    voxel_min_coherence: float = 0.90   # |sum of unit normals| / count; an edge voxel gives ~0.7
+    # -- opposing-voxel pruning (5.1.3)
+    opposing_max_angle: float = 20.0 * DEG  # rad; b's normal within this of -n_a
+    cone_half_angle: float = 10.0 * DEG     # rad; widening for cylinder/other (paper's max normal noise)
+    # -- candidate search (5.2)
+    rotation_step: float = 45.0 * DEG   # rad; paper: 45 deg
+    contact_tolerance: float = 0.005    # m; surface within this of the pad plane touches the pad
+    contact_cell: float = 0.005         # m; grid on the pad on which covered area is counted
+    min_contact_area_frac: float = 0.5  # of the pad's area, on both pads (paper: "large enough")
+    check_palm: bool = True             # reject poses whose palm or plates would hit the object
+    # -- ranking (step 5)
+    weight_area: float = 0.4
+    weight_com: float = 0.3
+    weight_reach: float = 0.3
+    preferred_approach: tuple = (0.0, 0.0, -1.0)  # object frame; from above, when no --from-pose
+    seed: int = 0                        # LMedS subsets
+
+    def __post_init__(self):
+        positive = ("theta_bin", "phi_bin", "rho_bin", "voxel_size", "rotation_step",
+                    "contact_tolerance", "contact_cell")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise OpgraspError(f"planner setting {name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.min_contact_area_frac <= 1:
+            raise OpgraspError("min contact area fraction must be in [0, 1]")
+
+
+def config_to_dict(config) -> dict:
+    """`asdict` with tuples as lists (JSON)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()}
+
+
+def config_from_dict(cls, data: dict):
+    """Rebuild a config from a file's dict, ignoring keys this version does not know."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in names}
+    return cls(**kwargs)
