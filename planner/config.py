@@ -51,7 +51,7 @@ class PlannerConfig:
     cone_half_angle: float = 10.0 * DEG     # rad; widening for cylinder/other (paper's max normal noise)
     # -- candidate search (5.2)
     rotation_step: float = 45.0 * DEG   # rad; paper: 45 deg
-    contact_tolerance: float = 0.005    # m; surface within this of the pad plane touches the pad
+    contact_tolerance: float = 0.0025   # m; surface within this of the pad plane touches the pad (= position noise sigma; a sphere then reads < half a pad)
     contact_cell: float = 0.005         # m; grid on the pad on which covered area is counted
     min_contact_area_frac: float = 0.5  # of the pad's area, on both pads (paper: "large enough")
     check_palm: bool = True             # reject poses whose palm or plates would hit the object

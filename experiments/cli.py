@@ -1,0 +1,262 @@
+"""The `opgrasp` command line: parses, calls the library, prints. Degrees and millimetres live here only."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from opgrasp.errors import OpgraspError
+
+DEG = math.pi / 180
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (what is wrong, and where to look)."""
+
+    def error(self, message):
+        self.exit(2, f"opgrasp: error: {message} (see '{self.prog} --help')\n")
+
+
+def _add_input(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--object", metavar="NAME", help="builtin object (box, cylinder, sphere, box-quadric, stacked-cylinders)")
+    src.add_argument("--mesh", metavar="PATH", help="any mesh file trimesh reads, in metres (see --scale)")
+    src.add_argument("--points", metavar="PATH", help="oriented points: .npy/.npz N x 6 or PLY with normals")
+    p.add_argument("--scale", type=float, help="multiply mesh coordinates by this (0.001 for millimetres)")
+    p.add_argument("--seed", type=int, default=0, help="random seed for sampling and LMedS (default 0)")
+    p.add_argument("--points-count", type=int, help="oriented points sampled from the surface (default: the paper's count for builtins, 8400)")
+    p.add_argument("--normal-noise-deg", type=float, default=10.0, help="normal noise 'up to' (= 2 sigma), degrees (paper: 10)")
+    p.add_argument("--position-noise-mm", type=float, default=5.0, help="position noise 'up to' (= 2 sigma), mm (paper: 5)")
+    p.add_argument("--gripper", default="plate", help="gripper name in assets/grippers or a JSON path (default plate)")
+    p.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (paper: 10)")
+    p.add_argument("--rotation-step-deg", type=float, default=45.0, help="hand rotation step about the normal, degrees (paper: 45)")
+    p.add_argument("--min-contact-area", type=float, default=0.5, help="contact-area threshold as a fraction of the pad (default 0.5)")
+    p.add_argument("--keep-rejected", action="store_true", help="also write rejected poses with their areas and reason")
+    p.add_argument("--from-pose", metavar="POSE", help="current hand pose in the object frame: 16 comma-separated numbers (row-major 4x4, m) or a .npy/.json file")
+
+
+def _from_pose(text):
+    if text is None:
+        return None
+    path = Path(text)
+    try:
+        if path.suffix == ".npy" and path.is_file():
+            pose = np.load(path)
+        elif path.suffix == ".json" and path.is_file():
+            pose = np.array(json.loads(path.read_text()), dtype=float)
+        else:
+            pose = np.array([float(v) for v in text.split(",")], dtype=float)
+        pose = pose.reshape(4, 4)
+    except (ValueError, OSError) as exc:
+        raise OpgraspError(f"--from-pose must be 16 comma-separated numbers or a .npy/.json 4x4 file ({exc})")
+    rot = pose[:3, :3]
+    if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) or np.linalg.det(rot) < 0:
+        raise OpgraspError("--from-pose is not a rigid transform: its 3x3 part must be a rotation")
+    return pose
+
+
+def _plan(args):
+    from opgrasp.planner.config import PlannerConfig, SamplingConfig
+    from opgrasp.planner.pipeline import plan
+
+    for name in ("normal_noise_deg", "position_noise_mm", "voxel_mm", "rotation_step_deg"):
+        if getattr(args, name) < 0 or (name in ("voxel_mm", "rotation_step_deg") and getattr(args, name) == 0):
+            raise OpgraspError(f"--{name.replace('_', '-')} must be {'> 0' if name in ('voxel_mm', 'rotation_step_deg') else '>= 0'}")
+    sampling = None
+    if args.object or args.mesh:
+        count = args.points_count
+        if count is None and args.object:
+            from opgrasp.planner.objects import load_builtin
+            count = load_builtin(args.object).points_count
+        sampling = SamplingConfig(points_count=count or SamplingConfig().points_count,
+                                  normal_noise_sigma=args.normal_noise_deg / 2 * DEG,
+                                  position_noise_sigma=args.position_noise_mm / 2 / 1000)
+    config = dataclasses.replace(PlannerConfig(), voxel_size=args.voxel_mm / 1000,
+                                 rotation_step=args.rotation_step_deg * DEG,
+                                 min_contact_area_frac=args.min_contact_area)
+    return plan(args.object, mesh=args.mesh, points=args.points, scale=args.scale, gripper=args.gripper,
+                config=config, sampling=sampling, seed=args.seed, from_pose=_from_pose(args.from_pose),
+                keep_rejected=args.keep_rejected)
+
+
+def print_plan_summary(job, out=None) -> None:
+    s = job.stats
+    sec = s["seconds"]
+    print(f"object {job.object_info['name']} ({job.object_info['source']}), gripper {job.gripper.name} "
+          f"(opening {job.gripper.max_opening * 1000:.0f} mm)")
+    labels = ", ".join(f"{k} {v}" for k, v in s["labels"].items())
+    print(f"points {s['points']} ({labels})")
+    print(f"voxels {s['voxels_occupied']} occupied -> {s['voxels']} coherent -> {s['voxels_pruned']} with an "
+          f"opposing voxel -> {s['candidates']} candidate poses on {s['candidate_voxels']} voxels")
+    rej = ", ".join(f"{k} {v}" for k, v in s["rejected"].items())
+    print(f"rejected poses: {rej}")
+    print("time " + ", ".join(f"{k} {v * 1000:.1f} ms" for k, v in sec.items()))
+    g = job.grasps
+    if len(g) == 0:
+        print("no grasp candidate found")
+    else:
+        print(" rank  score  width mm  area cm2 (pad 0/1)  shape     approach (object frame)")
+        for i in range(min(5, len(g))):
+            a = g.contact_areas[i] * 1e4
+            z = g.poses[i][:3, 2]
+            print(f" {i:4d}  {g.scores[i]:.3f}  {g.widths[i] * 1000:8.1f}  {a[0]:7.2f} / {a[1]:<7.2f}      "
+                  f"{g.shapes[i]:<9} [{z[0]:+.2f} {z[1]:+.2f} {z[2]:+.2f}]")
+    if out:
+        print(f"wrote {out}")
+
+
+def cmd_plan(args):
+    job = _plan(args)
+    job.write(args.output)
+    print_plan_summary(job, args.output)
+    return 0
+
+
+
+
+def _progress(total, desc):
+    from tqdm import tqdm
+    bar = tqdm(total=total, desc=desc, unit="trial", leave=False, file=sys.stderr)
+    return bar
+
+
+def print_sim_summary(results: dict, out=None) -> None:
+    counts = results.get("outcomes") or {}
+    if not counts:
+        for t in results["trials"]:
+            counts[t["outcome"]] = counts.get(t["outcome"], 0) + 1
+    n = len(results["trials"])
+    print(f"protocol {results['protocol']}: {sum(t['success'] for t in results['trials'])}/{n} lifted "
+          f"(success rate {results['success_rate'] * 100:.1f} %)")
+    print("outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    if out:
+        print(f"wrote {out}")
+
+
+def cmd_simulate(args):
+    from opgrasp.sim import simulate_file
+    results = _simulate_file(simulate_file, args.grasps, args)
+    print_sim_summary(results, args.output)
+    return 0
+
+
+def _simulate_file(simulate_file, grasps_path, args):
+    from opgrasp.planner.grasps import read_grasp_file
+    _, grasps = read_grasp_file(grasps_path)
+    total = len(grasps) if args.top is None else min(args.top, len(grasps))
+    if args.top is not None and args.top < 1:
+        raise OpgraspError("--top must be >= 1")
+    if args.workers < 1:
+        raise OpgraspError("--workers must be >= 1")
+    bar = _progress(total, f"simulating ({args.protocol})")
+    try:
+        return simulate_file(grasps_path, protocol=args.protocol, top=args.top, workers=args.workers,
+                             out_path=args.output, progress=lambda done=1: bar.update(1))
+    finally:
+        bar.close()
+
+
+def _default_results_path(grasps_path: str) -> str:
+    name = str(grasps_path)
+    return (name[: -len(".grasps.json")] if name.endswith(".grasps.json") else name.rsplit(".", 1)[0]) + ".results.json"
+
+
+def cmd_run(args):
+    from opgrasp.sim import simulate_file
+    job = _plan(args)
+    job.write(args.output)
+    print_plan_summary(job, args.output)
+    if len(job.grasps) == 0:
+        raise OpgraspError("no grasp candidate to simulate; try a smaller --min-contact-area or another object")
+    results = _simulate_file(simulate_file, args.output, argparse.Namespace(
+        protocol=args.protocol, top=args.top, workers=args.workers, output=args.results or _default_results_path(args.output)))
+    print_sim_summary(results, args.results or _default_results_path(args.output))
+    return 0
+
+
+def cmd_demo(args):
+    from opgrasp.experiments.demo import run_demo
+    run_demo(Path(args.output), top=args.top, workers=args.workers, seed=args.seed, protocol=args.protocol)
+    return 0
+
+
+def cmd_view(args):
+    from opgrasp.sim.viewer import view_trial
+    view_trial(args.grasps, index=args.index, protocol=args.protocol)
+    return 0
+
+
+def cmd_paper(args):
+    from opgrasp.experiments.paper import run_paper
+    run_paper(Path(args.output), quick=args.quick, workers=args.workers, seed=args.seed)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="opgrasp", description="Plate-gripper grasp planning from oriented points "
+                     "(Yamazaki et al.), every grasp checked in MuJoCo.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("plan", help="plan grasp candidates and write a grasp file")
+    _add_input(p)
+    p.add_argument("-o", "--output", required=True, metavar="FILE.grasps.json")
+    p.set_defaults(func=cmd_plan)
+
+    def sim_flags(q, top_default=None):
+        q.add_argument("--protocol", choices=("table", "float"), default="table", help="table: pick-up (paper); float: stability alone")
+        q.add_argument("--top", type=int, default=top_default, help="simulate only the K best grasps")
+        q.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+
+    p = sub.add_parser("simulate", help="execute a grasp file's grasps in MuJoCo")
+    p.add_argument("grasps", metavar="FILE.grasps.json")
+    sim_flags(p)
+    p.add_argument("-o", "--output", required=True, metavar="FILE.results.json")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("run", help="plan, then simulate the candidates")
+    _add_input(p)
+    sim_flags(p)
+    p.add_argument("-o", "--output", required=True, metavar="FILE.grasps.json")
+    p.add_argument("--results", metavar="FILE.results.json", help="default: beside the grasp file")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("demo", help="plan and simulate the builtin box; write a small report with a picture")
+    p.add_argument("-o", "--output", default="opgrasp-demo", metavar="DIR", help="report folder (default opgrasp-demo)")
+    sim_flags(p, top_default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("view", help="open MuJoCo's viewer on one trial (needs a display)")
+    p.add_argument("grasps", metavar="FILE.grasps.json")
+    p.add_argument("--index", type=int, default=0, help="grasp index in the file (default 0)")
+    p.add_argument("--protocol", choices=("table", "float"), default="table")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("paper", help="reproduce the paper's experiments and test its criterion in physics")
+    p.add_argument("-o", "--output", default="paper-report", metavar="DIR")
+    p.add_argument("--quick", action="store_true", help="small samples (for CI)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_paper)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except OpgraspError as exc:
+        print(f"opgrasp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("opgrasp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

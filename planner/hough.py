@@ -1,0 +1,291 @@
+"""Shape labels by the planarity Hough transform with LMedS-robust PCA (paper section 4).
+
+Each oriented point maps to (theta, phi, rho): the spherical angles of its normal and
+rho = (x - c) . n, the distance of its tangent plane from the cloud's centroid c (eq. 1; centring
+makes labels independent of where the object sits). A plane maps to one point of Hough space, a
+cylinder to a curve, a sphere or other curved surface to a surface. Points are voted into coarse
+bins; each bin's Hough coordinates get a robust PCA; split faces are merged with their
+neighbours; every point gets its cluster's label.
+
+Two choices the paper leaves open, made here:
+- Poles. theta/phi scatter normals near the poles over phi. The Hough frame's pole is the
+  direction most perpendicular to the normals (smallest eigenvector of sum n n^T): a cylinder's
+  axis, a box's smallest face. The two pole bins are single polar caps (no phi split), and every
+  PCA runs in a frame of its own whose pole is perpendicular to its cluster's normals, so the
+  points it measures sit on that frame's equator, far from any singularity.
+- Units. Sigmas are in bin widths (theta/d_theta, phi/d_phi, rho/d_rho), so one threshold serves
+  all three axes: a plane's noise cluster stays well inside a bin, a cylinder's curve runs
+  across several bins, a sphere spreads over several bins in two directions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from opgrasp.planner.config import PlannerConfig
+
+PLANE, CYLINDER, OTHER = 0, 1, 2
+LABEL_NAMES = ("plane", "cylinder", "other")
+_CHI2_3_MEDIAN = 2.3660    # median of chi-square with 3 degrees of freedom
+_CHI2_3_975 = 9.3484       # 97.5 % quantile: LMedS inlier bound (Rousseeuw & Leroy 1987)
+
+
+@dataclass(frozen=True)
+class HoughResult:
+    """Per-point labels and the per-bin table behind the paper's Tables 1 and 2.
+
+    labels : (n,) int, PLANE / CYLINDER / OTHER per point
+    cluster : (n,) int, merged cluster of each point (-1: noise)
+    bin_keys : (b,) int, (theta, phi, rho) bin index of each occupied strong bin, as (b, 3)
+    bin_votes : (b,) int
+    bin_sigmas : (b, 3) float, robust sigmas in bin widths, descending
+    bin_cluster : (b,) int
+    cluster_labels : (c,) int
+    cluster_sigmas : (c, 3) float, robust sigmas of the merged cluster, bin widths
+    cluster_votes : (c,) int
+    cluster_axes : (c, 3) float, unit, object frame: direction most perpendicular to the
+        cluster's normals (a cylinder's axis)
+    frame : (3, 3) float, rows = Hough frame axes (x: phi = 0, z: pole) in object frame
+    centroid : (3,) float, m
+    """
+
+    labels: np.ndarray
+    cluster: np.ndarray
+    bin_keys: np.ndarray
+    bin_votes: np.ndarray
+    bin_sigmas: np.ndarray
+    bin_cluster: np.ndarray
+    cluster_labels: np.ndarray
+    cluster_sigmas: np.ndarray
+    cluster_votes: np.ndarray
+    cluster_axes: np.ndarray
+    frame: np.ndarray
+    centroid: np.ndarray
+
+    def table(self) -> list[dict]:
+        """One row per strong bin, most votes first (the paper's Tables 1 and 2)."""
+        order = np.argsort(-self.bin_votes, kind="stable")
+        return [{"bin": self.bin_keys[i].tolist(), "votes": int(self.bin_votes[i]),
+                 "sigmas": np.round(self.bin_sigmas[i], 4).tolist(),
+                 "cluster": int(self.bin_cluster[i]),
+                 "label": LABEL_NAMES[self.cluster_labels[self.bin_cluster[i]]]} for i in order]
+
+
+def _perpendicular_frame(normals: np.ndarray, weights_ref: np.ndarray | None = None) -> np.ndarray:
+    """Rows (x, y, z): z = smallest eigenvector of sum n n^T, x = largest; right-handed."""
+    scatter = normals.T @ normals
+    _, vecs = np.linalg.eigh(scatter)  # ascending
+    z, x = vecs[:, 0], vecs[:, 2]
+    # Deterministic signs: the largest |component| of each axis is positive.
+    z = z * np.sign(z[np.argmax(np.abs(z))])
+    x = x * np.sign(x[np.argmax(np.abs(x))])
+    return np.array([x, np.cross(z, x), z])
+
+
+def hough_coordinates(normals: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """theta in [0, pi] and phi in (-pi, pi] of unit normals expressed in `frame` (rows)."""
+    local = normals @ frame.T
+    theta = np.arccos(np.clip(local[:, 2], -1.0, 1.0))
+    phi = np.arctan2(local[:, 1], local[:, 0])
+    return theta, phi
+
+
+def robust_sigmas(coords: np.ndarray, rng: np.random.Generator, trials: int) -> np.ndarray:
+    """Descending robust standard deviations of (n, 3) points: LMedS minimum-volume ellipsoid.
+
+    Random 4-point subsets give candidate ellipsoids; the one of least volume at the median
+    Mahalanobis distance wins; points beyond the chi-square 97.5 % bound are dropped and the PCA
+    is taken over the rest.
+    """
+    n = len(coords)
+    if n < 8:
+        return np.sqrt(np.clip(np.sort(np.linalg.eigvalsh(np.cov(coords.T) if n > 1 else np.zeros((3, 3))))[::-1], 0, None))
+    sample = coords if n <= 2000 else coords[rng.choice(n, 2000, replace=False)]
+    idx = rng.integers(len(sample), size=(trials, 4))
+    subsets = sample[idx]                                     # (t, 4, 3)
+    means = subsets.mean(axis=1)
+    dev = subsets - means[:, None, :]
+    covs = np.einsum("tki,tkj->tij", dev, dev) / 3.0 + 1e-6 * np.eye(3)
+    inv = np.linalg.inv(covs)
+    diff = sample[None, :, :] - means[:, None, :]            # (t, m, 3)
+    d2 = np.einsum("tmi,tij,tmj->tm", diff, inv, diff)
+    med = np.median(d2, axis=1)
+    volume = np.linalg.det(covs) * med ** 3
+    best = int(np.argmin(volume))
+    scale = covs[best] * max(med[best], 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
+    diff = coords - means[best]
+    d2 = np.einsum("mi,ij,mj->m", diff, np.linalg.inv(scale), diff)
+    inliers = coords[d2 <= _CHI2_3_975]
+    if len(inliers) < 4:
+        inliers = coords
+    eig = np.linalg.eigvalsh(np.cov(inliers.T))
+    return np.sqrt(np.clip(eig[::-1], 0.0, None))
+
+
+def _local_coords(normals, rho, config: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Hough coordinates in bin widths, in a frame whose equator holds these normals; and its pole."""
+    frame = _perpendicular_frame(normals)
+    mean = normals.sum(axis=0)
+    # Rotate about the pole so the mean normal sits at phi = 0 (keeps a cluster away from the wrap).
+    phi0 = np.arctan2(mean @ frame[1], mean @ frame[0])
+    theta, phi = hough_coordinates(normals, frame)
+    phi = np.angle(np.exp(1j * (phi - phi0)))
+    coords = np.column_stack([theta / config.theta_bin, phi / config.phi_bin, rho / config.rho_bin])
+    return coords, frame[2]
+
+
+def _classify(sigmas: np.ndarray, config: PlannerConfig) -> int:
+    if sigmas[0] <= config.plane_max_sigma:
+        return PLANE
+    if sigmas[1] <= config.curve_max_sigma:
+        return CYLINDER
+    return OTHER
+
+
+def _bin_index(theta, phi, rho, config: PlannerConfig):
+    """(n, 3) integer bins centred on 0; the two polar caps are single bins (phi index 0)."""
+    n_theta = int(round(np.pi / config.theta_bin))
+    n_phi = max(int(round(2 * np.pi / config.phi_bin)), 1)
+    ti = np.clip(np.rint(theta / config.theta_bin).astype(np.int64), 0, n_theta)
+    pj = np.mod(np.rint(phi / config.phi_bin).astype(np.int64), n_phi)
+    cap = (ti == 0) | (ti == n_theta)
+    pj = np.where(cap, 0, pj)
+    rk = np.rint(rho / config.rho_bin).astype(np.int64)
+    return np.column_stack([ti, pj, rk]), n_theta, n_phi
+
+
+def _neighbours(key, n_theta, n_phi):
+    """Keys of the bins touching `key` (26-neighbourhood; phi wraps; caps touch whole rings)."""
+    t, p, r = key
+    out = set()
+    for dt in (-1, 0, 1):
+        tt = t + dt
+        if tt < 0 or tt > n_theta:
+            continue
+        cap = tt == 0 or tt == n_theta
+        if cap:
+            phis = [0]
+        elif t == 0 or t == n_theta:      # from a cap, every phi of the next ring touches
+            phis = range(n_phi)
+        else:
+            phis = [(p + dp) % n_phi for dp in (-1, 0, 1)]
+        for pp in phis:
+            for dr in (-1, 0, 1):
+                nb = (tt, pp, r + dr)
+                if nb != (t, p, r):
+                    out.add(nb)
+    return out
+
+
+class _UnionFind:
+    def __init__(self, n):
+        self.parent = list(range(n))
+
+    def find(self, i):
+        while self.parent[i] != i:
+            self.parent[i] = self.parent[self.parent[i]]
+            i = self.parent[i]
+        return i
+
+    def union(self, i, j):
+        ri, rj = self.find(i), self.find(j)
+        if ri != rj:
+            self.parent[max(ri, rj)] = min(ri, rj)
+
+
+def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConfig = PlannerConfig()) -> HoughResult:
+    """Label every oriented point plane / cylinder / other (paper section 4, steps 1-2)."""
+    rng = np.random.default_rng(config.seed)
+    n = len(points)
+    centroid = points.mean(axis=0)
+    rho = np.einsum("ij,ij->i", points - centroid, normals)
+    frame = _perpendicular_frame(normals)
+    theta, phi = hough_coordinates(normals, frame)
+    keys, n_theta, n_phi = _bin_index(theta, phi, rho, config)
+
+    uniq, inverse, votes = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(votes)])
+    members = [order[starts[b]:starts[b + 1]] for b in range(len(uniq))]
+
+    min_votes = max(3, int(np.ceil(config.min_bin_votes_frac * n)))
+    strong = np.flatnonzero(votes >= min_votes)
+    if len(strong) == 0:            # a tiny or very scattered cloud: one cluster of everything
+        strong = np.array([int(np.argmax(votes))])
+    slot = {tuple(uniq[b]): s for s, b in enumerate(strong)}
+
+    sig = np.array([robust_sigmas(_local_coords(normals[members[b]], rho[members[b]], config)[0],
+                                  rng, config.lmeds_trials) for b in strong])
+    compact = sig[:, 0] <= config.plane_max_sigma
+
+    # Merge: compact bins with compact neighbours (a face split by a boundary), curved bins with
+    # curved neighbours (a curve or surface crossing bins); never a face with a curved surface.
+    uf = _UnionFind(len(strong))
+    adjacency = []
+    for s, b in enumerate(strong):
+        for nb in _neighbours(tuple(uniq[b]), n_theta, n_phi):
+            t = slot.get(nb)
+            if t is not None and t > s:
+                adjacency.append((s, t))
+                if compact[s] == compact[t]:
+                    uf.union(s, t)
+
+    def cluster_points(roots_members):
+        return np.concatenate([members[strong[s]] for s in roots_members])
+
+    groups = {}
+    for s in range(len(strong)):
+        groups.setdefault(uf.find(s), []).append(s)
+
+    def summarise(slots):
+        idx = cluster_points(slots)
+        coords, axis = _local_coords(normals[idx], rho[idx], config)
+        sigmas = robust_sigmas(coords, rng, config.lmeds_trials)
+        return sigmas, axis, len(idx)
+
+    summary = {root: summarise(slots) for root, slots in sorted(groups.items())}
+    # A short piece of a curve clipped by a bin corner looks compact: join it to the curve when
+    # the union is still a curve.
+    for s, t in adjacency:
+        rs, rt = uf.find(s), uf.find(t)
+        if rs == rt or compact[s] == compact[t]:
+            continue
+        c_root, k_root = (rs, rt) if compact[s] else (rt, rs)
+        if _classify(summary[k_root][0], config) != CYLINDER:
+            continue
+        union = summarise(groups[c_root] + groups[k_root])
+        if _classify(union[0], config) == CYLINDER:
+            uf.union(c_root, k_root)
+            new_root = uf.find(c_root)
+            groups[new_root] = groups.pop(c_root) + groups.pop(k_root) if c_root in groups and k_root in groups else groups.get(new_root, [])
+            summary.pop(c_root, None)
+            summary.pop(k_root, None)
+            summary[new_root] = union
+
+    roots = sorted({uf.find(s) for s in range(len(strong))})
+    root_id = {r: i for i, r in enumerate(roots)}
+    bin_cluster = np.array([root_id[uf.find(s)] for s in range(len(strong))], dtype=int)
+    c_sig = np.array([summary[r][0] for r in roots])
+    c_axes = np.array([summary[r][1] for r in roots])
+    c_votes = np.array([summary[r][2] for r in roots])
+    c_labels = np.array([PLANE if all(compact[s] for s in groups[r]) else _classify(summary[r][0], config)
+                         for r in roots], dtype=int)
+
+    # Points: strong bins -> their cluster; weak bins -> the strongest adjacent strong bin's cluster.
+    bin_to_cluster = np.full(len(uniq), -1, dtype=int)
+    bin_to_cluster[strong] = bin_cluster
+    for b in np.setdiff1d(np.arange(len(uniq)), strong):
+        best, best_votes = -1, 0
+        for nb in _neighbours(tuple(uniq[b]), n_theta, n_phi):
+            t = slot.get(nb)
+            if t is not None and votes[strong[t]] > best_votes:
+                best, best_votes = bin_cluster[t], votes[strong[t]]
+        bin_to_cluster[b] = best
+    cluster = bin_to_cluster[inverse]
+    labels = np.where(cluster >= 0, c_labels[np.maximum(cluster, 0)], OTHER)
+    return HoughResult(labels=labels, cluster=cluster, bin_keys=uniq[strong], bin_votes=votes[strong],
+                       bin_sigmas=sig, bin_cluster=bin_cluster, cluster_labels=c_labels,
+                       cluster_sigmas=c_sig, cluster_votes=c_votes, cluster_axes=c_axes,
+                       frame=frame, centroid=centroid)

@@ -1,0 +1,114 @@
+"""Grasp candidate search (paper 5.2): rotate the hand about each kept voxel's normal, keep poses
+whose two pads both touch more than the threshold area, whose width fits, and whose hand clears.
+
+Pose of voxel a with opposing depth d: closing axis x = -n_a (from a's face into the object),
+centre = c_a + x d / 2 (midway between the two faces, laterally at a), approach axis
+z = cos(k step) e1 + sin(k step) e2 for k = 0 .. 2 pi / step - 1, y = z x x.
+e1 is the Hough frame's pole projected off x (the object's own axis), so the object frame's
+rotations carry the candidates with it.
+
+Clearance (the paper leaves it out; physics needs it): the hand comes in along +z with the
+plates open at `max_opening`, so any part of the object in the palm's footprint behind the pads,
+or in the plates' slabs anywhere up to the pads' front edge, would be hit on the way in.
+The object is represented by the mean points of all occupied voxels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from opgrasp.planner.config import PlannerConfig
+from opgrasp.planner.contact import pad_contact_areas
+from opgrasp.planner.gripper import Gripper
+from opgrasp.planner.opposing import Opposing
+from opgrasp.planner.voxels import VoxelGrid
+
+REASONS = ("", "area", "width", "palm", "finger")
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """All searched poses (m voxels x r rotations, flattened).
+
+    poses : (k, 4, 4) gripper -> object; widths : (k,) m; areas : (k, 2) m^2
+    voxel : (k,) int, index into the VoxelGrid; reason : (k,) int, index into REASONS (0 = accepted)
+    """
+
+    poses: np.ndarray
+    widths: np.ndarray
+    areas: np.ndarray
+    voxel: np.ndarray
+    reason: np.ndarray
+
+    @property
+    def accepted(self) -> np.ndarray:
+        return self.reason == 0
+
+
+def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit e1, e2 perpendicular to each x (m, 3), e1 from `reference` projected off x."""
+    ref = np.where((np.abs(x @ reference) > 0.9)[:, None], fallback, reference)
+    e1 = ref - np.einsum("ij,ij->i", ref, x)[:, None] * x
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(x, e1)
+
+
+def _clearance(centers, x, e1, e2, angles, obstacles, gripper: Gripper) -> np.ndarray:
+    """(m, r) reason code: 0 clear, 3 palm hit, 4 plate hit, for the approach along +z."""
+    half_open = gripper.max_opening / 2
+    outer = half_open + gripper.finger_thickness
+    palm_front = -(gripper.finger_length / 2 + gripper.palm_clearance)
+    # Only obstacles inside the hand's slab |x| <= outer can be hit; find them per centre.
+    rel_all = obstacles[None, :, :] - centers[:, None, :]            # (m, u, 3)
+    lx = np.einsum("mui,mi->mu", rel_all, x)
+    mi, ui = np.nonzero(np.abs(lx) <= outer)
+    rel = rel_all[mi, ui]
+    u = np.einsum("ij,ij->i", rel, e1[mi])[:, None]
+    v = np.einsum("ij,ij->i", rel, e2[mi])[:, None]
+    z = u * np.cos(angles) + v * np.sin(angles)
+    y = u * np.sin(angles) - v * np.cos(angles)
+    in_y = np.abs(y) <= gripper.finger_width / 2
+    ax = np.abs(lx[mi, ui])[:, None]
+    palm = in_y & (z <= palm_front)
+    plate = in_y & (z <= gripper.finger_length / 2) & (ax >= half_open)
+    m, r = len(centers), len(angles)
+    hit_palm = np.zeros((m, r), bool)
+    hit_plate = np.zeros((m, r), bool)
+    np.logical_or.at(hit_palm, mi, palm)
+    np.logical_or.at(hit_plate, mi, plate)
+    return np.where(hit_palm, 3, np.where(hit_plate, 4, 0))
+
+
+def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
+                      gripper: Gripper, config: PlannerConfig = PlannerConfig(),
+                      tree: cKDTree | None = None) -> Candidates:
+    """Evaluate every rotation of the hand about every kept voxel's normal."""
+    idx = np.flatnonzero(opposing.keep)
+    steps = max(int(round(2 * np.pi / config.rotation_step)), 1)
+    angles = np.arange(steps) * (2 * np.pi / steps)
+    m = len(idx)
+    x = -voxels.normals[idx]
+    widths = opposing.depth[idx]
+    centers = voxels.centers[idx] + x * (widths / 2)[:, None]
+    e1, e2 = _approach_basis(x, frame[2], frame[0])
+    tree = cKDTree(points) if tree is None else tree
+    areas = pad_contact_areas(centers, x, widths, e1, e2, angles, points, normals, tree, gripper, config)
+
+    reason = np.zeros((m, steps), dtype=np.int64)
+    if config.check_palm and m:
+        reason = _clearance(centers, x, e1, e2, angles, voxels.occupied_centers, gripper)
+    reason = np.where((widths > gripper.max_opening)[:, None], 2, reason)
+    threshold = config.min_contact_area_frac * gripper.pad_area
+    reason = np.where(areas.min(axis=2) < threshold, 1, reason)
+
+    z = np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :]
+    xx = np.broadcast_to(x[:, None, :], z.shape)
+    y = np.cross(z, xx)
+    poses = np.zeros((m, steps, 4, 4))
+    poses[..., :3, 0], poses[..., :3, 1], poses[..., :3, 2] = xx, y, z
+    poses[..., :3, 3] = centers[:, None, :]
+    poses[..., 3, 3] = 1.0
+    return Candidates(poses=poses.reshape(-1, 4, 4), widths=np.repeat(widths, steps),
+                      areas=areas.reshape(-1, 2), voxel=np.repeat(idx, steps), reason=reason.reshape(-1))
