@@ -1,31 +1,34 @@
 """The antipodal baseline (issue 5): GPD / Dex-Net-style sampling of point pairs inside friction cones.
 
 Not the paper's method; the classic sampler it is compared with, on the same oriented points and
-the same gripper. Steps, all vectorised over pairs and poses:
+the same gripper. Steps, vectorised over pairs and points (small loops over approaches and depths):
 
 1. *Pairs.* `num_samples` anchor points are drawn at random (seeded). For each anchor i, every
    cloud point j is tested at once: the line d = (p_j - p_i) / |p_j - p_i| must lie inside the
    friction cone of both contacts, angle(d, -n_i) <= atan(mu) and angle(d, n_j) <= atan(mu)
    (outward normals: the pad at i pushes along -n_i, which must be near d; the pad at j pushes
-   along -n_j, which must be near -d), and `min_width <= |p_j - p_i| <= max_opening`. One partner is drawn uniformly from the valid ones.
+   along -n_j, which must be near -d), and min_width <= |p_j - p_i| <= max_opening. One partner
+   is drawn uniformly from the valid ones; anchors without one are dropped.
    Why the cloud and not ray casting on the mesh: the baseline then sees exactly the (noisy,
    possibly partial or estimated) oriented points the paper planner sees, so the comparison is
-   fair, it works on raw clouds where no mesh exists, and it needs no ray engine (trimesh's
-   pure-Python intersector, without embree, is the slow step of a mesh sampler).
-2. *Poses.* Closing axis x = d, centre = the pair's midpoint, width = |p_j - p_i|; `num_approaches`
-   approach directions z evenly spaced about the axis (random phase per pair), y = z cross x.
-3. *Clearance* (`check_clearance`), GPD's test of the open hand: in each pose's frame, a pose is
-   rejected when cloud points lie in the palm box (|x| <= max_opening / 2 + thickness,
-   |y| <= finger_width / 2, -finger_length / 2 - palm_clearance - palm_depth <= z < -finger_length / 2)
-   or in an open finger (max_opening / 2 <= |x| <= max_opening / 2 + thickness, |y| <= finger_width / 2,
-   |z| <= finger_length / 2). `check_sweep` (off by default, stricter than the classic sampler) also
-   rejects poses where the closing pads would meet points outside the pair's slab
-   (|x| > width / 2 + contact_tolerance) before the pair. With `table_z`, a pose whose hand box
-   reaches below the table is rejected too.
+   fair; it works on raw clouds where no mesh exists; and it needs no ray engine (without embree,
+   trimesh's pure-Python intersector is the slow step of a mesh sampler).
+2. *Poses.* Closing axis x = d, width = |p_j - p_i|; `num_approaches` approach directions z evenly
+   spaced about the axis (random phase per pair), y = z cross x. The hand starts centred on the
+   pair's midpoint and, as GPD does, is pulled back along -z in `depth_steps` even steps until
+   clear (at most finger_length / 2 - contact_tolerance, so the pair stays on the pads).
+3. *Clearance* (`check_clearance`), GPD's test of the open hand, in the pose's frame: points in the
+   palm box (|x| <= max_opening / 2 + thickness, |y| <= finger_width / 2,
+   -finger_length / 2 - palm_clearance - palm_depth <= z < -finger_length / 2) or in an open
+   finger (max_opening / 2 <= |x| <= max_opening / 2 + thickness, |y| <= finger_width / 2,
+   |z| <= finger_length / 2) reject the depth. `check_sweep` (off by default; stricter than the
+   classic sampler) also rejects it when the closing pads would first meet points outside the
+   pair's slab (|x| > width / 2 + contact_tolerance). With `table_z`, a pose whose hand box reaches
+   below the table is rejected too.
 4. *Score* = antipodality, 1 - max(angle_i, angle_j) / atan(mu), in [0, 1]; best first.
-   Contact area is a cheap estimate: the 5 mm cells (`contact_cell`) of each pad's face that hold
-   a cloud point within `contact_tolerance` of the pad plane, times the cell area; it undercounts
-   on sparse clouds and is not used for acceptance.
+   Contact area is a cheap estimate, not used for acceptance: the `contact_cell` cells of each
+   pad's face holding a cloud point within `contact_tolerance` of the pad plane, times the cell
+   area (it undercounts on sparse clouds).
 """
 from __future__ import annotations
 
@@ -56,10 +59,11 @@ class AntipodalConfig:
     contact_cell: float = 0.005     # m; pad grid for the contact-area estimate
     table_z: float | None = None    # m; reject poses whose hand box goes below this height (None: no table)
     max_grasps: int | None = None   # keep at most this many, best first (None: all)
+    depth_steps: int = 4            # hand positions tried along -approach, from centred to pair-at-fingertip
     keep_rejected: bool = False     # also return clearance-rejected poses, accepted=False with a reason
 
     def __post_init__(self):
-        for name in ("num_samples", "num_approaches"):
+        for name in ("num_samples", "num_approaches", "depth_steps"):
             if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
                 raise OpgraspError(f"antipodal {name} must be an integer >= 1, got {getattr(self, name)}")
         if not self.friction_coef > 0:
@@ -109,3 +113,149 @@ def sample_pairs(cloud: OrientedCloud, *, max_width: float, config: AntipodalCon
     return np.column_stack([anchors[keep], partners[keep]]), quality[keep]
 
 
+
+
+@dataclass(frozen=True)
+class AntipodalGrasps:
+    """The baseline's output: grasps and the cloud pairs they came from, row for row.
+
+    grasps : GraspSet, best first; shapes "other"
+    pairs : (k, 2) int, cloud indices of the pad at -x and the pad at +x (the pair's two contacts)
+    depths : (k,) float, m, how far the hand was pulled back along -approach from the pair's midpoint
+    """
+
+    grasps: GraspSet
+    pairs: np.ndarray
+    depths: np.ndarray
+
+
+def _frames(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closing axis x (a -> b) and two unit vectors u, v spanning its normal plane, each (m, 3)."""
+    x = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+    ref = np.eye(3)[np.argmin(np.abs(x), axis=1)]       # the world axis least aligned with x
+    u = ref - np.sum(ref * x, axis=1, keepdims=True) * x
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return x, u, np.cross(x, u)
+
+
+def _hand_corners(gripper: Gripper) -> np.ndarray:
+    """(8, 3) corners of the hand's bounding box (open fingers and palm), gripper frame, m."""
+    hx = gripper.max_opening / 2 + gripper.finger_thickness
+    hy = gripper.finger_width / 2
+    z_lo = -gripper.finger_length / 2 - gripper.palm_clearance - gripper.palm_depth
+    z_hi = gripper.finger_length / 2
+    return np.array([[sx * hx, sy * hy, z] for sx in (-1, 1) for sy in (-1, 1) for z in (z_lo, z_hi)])
+
+
+def _clear_depths(cloud: OrientedCloud, centres, x, u, v, theta, widths, gripper: Gripper,
+                  config: AntipodalConfig):
+    """For every (pair, approach): chosen depth index (-1: none clear), reason, pad areas (m^2).
+
+    centres, x, u, v : (m, 3); theta : (m, a) rad; widths : (m,) m.
+    """
+    m, n_app = theta.shape
+    hx = gripper.max_opening / 2 + gripper.finger_thickness
+    hy, hz = gripper.finger_width / 2, gripper.finger_length / 2
+    palm_lo = -hz - gripper.palm_clearance - gripper.palm_depth
+    shifts = np.linspace(0.0, max(hz - config.contact_tolerance, 0.0), config.depth_steps)
+    cell = config.contact_cell
+    ny, nz = max(1, math.ceil(2 * hy / cell)), max(1, math.ceil(2 * hz / cell))
+    choice = np.full((m, n_app), -1)
+    first_reason = np.full((m, n_app), "", dtype=object)
+    areas = np.zeros((m, n_app, 2))
+    p = cloud.points
+    rows = max(1, _CHUNK // max(len(p), 1))
+    for start in range(0, m, rows):                      # blocks of pairs, all points at once
+        sl = slice(start, start + rows)
+        rel = p[None, :, :] - centres[sl, None, :]       # (r, n, 3)
+        qa = np.einsum("rnj,rj->rn", rel, x[sl])         # along the closing axis: same for all approaches
+        bu = np.einsum("rnj,rj->rn", rel, u[sl])
+        bv = np.einsum("rnj,rj->rn", rel, v[sl])
+        ax = np.abs(qa)
+        in_x = ax <= hx
+        finger_x = in_x & (ax >= gripper.max_opening / 2)
+        outside_pair = in_x & (ax > widths[sl, None] / 2 + config.contact_tolerance)
+        on_plane = np.abs(ax - widths[sl, None] / 2) <= config.contact_tolerance
+        for j in range(n_app):
+            c, s_ = np.cos(theta[sl, j])[:, None], np.sin(theta[sl, j])[:, None]
+            qz = c * bu + s_ * bv                        # z = cos u + sin v
+            qy = s_ * bu - c * bv                        # y = z x x = sin u - cos v
+            slab = in_x & (np.abs(qy) <= hy)
+            found = np.zeros(qz.shape[0], bool)
+            for d, shift in enumerate(shifts):           # the hand pulled back by `shift`: z' = z + shift
+                z = qz + shift
+                here = np.full(qz.shape[0], "", dtype=object)   # this depth's reason, worst last
+                if config.check_sweep:
+                    here[(slab & outside_pair & (np.abs(z) <= hz)).any(axis=1)] = "pads meet another surface first"
+                if config.check_clearance:
+                    here[(slab & finger_x & (np.abs(z) <= hz)).any(axis=1)] = "open finger hits the object"
+                    here[(slab & (z >= palm_lo) & (z < -hz)).any(axis=1)] = "palm hits the object"
+                take = ~found & (here == "")
+                choice[sl, j][take] = d
+                reason = np.where(found | take, "", here)
+                found |= take
+                if found.all():
+                    break
+            first_reason[sl, j] = reason
+            # Contact area at the chosen depth: occupied pad cells near each pad plane.
+            shift = shifts[np.maximum(choice[sl, j], 0)][:, None]
+            z = qz + shift
+            r_i, n_i = np.nonzero(slab & on_plane & (np.abs(z) <= hz))
+            if len(r_i):
+                side = (qa[r_i, n_i] > 0).astype(np.intp)
+                iy = np.clip(((qy[r_i, n_i] + hy) / cell).astype(np.intp), 0, ny - 1)
+                iz = np.clip(((z[r_i, n_i] + hz) / cell).astype(np.intp), 0, nz - 1)
+                cells = np.unique(((r_i * 2 + side) * ny + iy) * nz + iz) // (ny * nz)
+                areas[sl, j] = np.bincount(cells, minlength=2 * qz.shape[0]).reshape(-1, 2) * cell ** 2
+    return choice, first_reason, areas, shifts
+
+
+def sample_antipodal(cloud: OrientedCloud, gripper: Gripper = Gripper(), *,
+                     config: AntipodalConfig = AntipodalConfig(), seed=0) -> AntipodalGrasps:
+    """Antipodal grasps on an oriented cloud with the pairs they came from; best first.
+
+    cloud : outward unit normals, object frame; seed : int or numpy Generator (same seed, same grasps).
+    Only clear poses (accepted=True) unless `config.keep_rejected`.
+    """
+    rng = _rng(seed)
+    pairs, quality = sample_pairs(cloud, max_width=gripper.max_opening, config=config, rng=rng)
+    if len(pairs) == 0:
+        return AntipodalGrasps(GraspSet.empty(), np.zeros((0, 2), int), np.zeros(0))
+    a, b = cloud.points[pairs[:, 0]], cloud.points[pairs[:, 1]]
+    x, u, v = _frames(a, b)
+    n_app = config.num_approaches
+    step = 2 * np.pi / n_app
+    theta = rng.random(len(x))[:, None] * step + np.arange(n_app)[None, :] * step   # (m, a)
+    centres = (a + b) / 2
+    widths = np.linalg.norm(b - a, axis=1)
+    choice, reasons, areas, shifts = _clear_depths(cloud, centres, x, u, v, theta, widths, gripper, config)
+    z = np.cos(theta)[..., None] * u[:, None, :] + np.sin(theta)[..., None] * v[:, None, :]  # (m, a, 3)
+    xx = np.broadcast_to(x[:, None, :], z.shape)
+    depth = shifts[np.maximum(choice, 0)]                                                # (m, a) m
+    poses = np.zeros((len(x), n_app, 4, 4))
+    poses[..., :3, 0], poses[..., :3, 1], poses[..., :3, 2] = xx, np.cross(z, xx), z
+    poses[..., :3, 3] = centres[:, None, :] - depth[..., None] * z
+    poses[..., 3, 3] = 1.0
+    poses, depth, reasons = poses.reshape(-1, 4, 4), depth.reshape(-1), reasons.reshape(-1)
+    areas = areas.reshape(-1, 2)
+    if config.table_z is not None:
+        corners = np.einsum("kij,cj->kci", poses[:, :3, :3], _hand_corners(gripper)) + poses[:, None, :3, 3]
+        low = corners[..., 2].min(axis=1) < config.table_z
+        reasons[low & (reasons == "")] = "hand goes below the table"
+    accepted = reasons == ""
+    keep = np.ones(len(poses), bool) if config.keep_rejected else accepted
+    k = int(keep.sum())
+    grasps = GraspSet(poses[keep], np.repeat(widths, n_app)[keep], areas[keep],
+                      np.repeat(quality, n_app)[keep], np.full(k, "other", dtype=object),
+                      accepted[keep], reasons[keep])
+    # Best first: accepted before rejected, then antipodality, then the smaller pad's area.
+    order = np.lexsort((-grasps.contact_area, -grasps.scores, ~grasps.accepted), axis=0)
+    if config.max_grasps is not None:
+        order = order[:config.max_grasps]
+    return AntipodalGrasps(grasps.subset(order), np.repeat(pairs, n_app, axis=0)[keep][order], depth[keep][order])
+
+
+def plan_antipodal(cloud: OrientedCloud, gripper: Gripper = Gripper(), *,
+                   config: AntipodalConfig = AntipodalConfig(), seed=0) -> GraspSet:
+    """The baseline's grasps alone (`sample_antipodal(...).grasps`), ready for the grasp file."""
+    return sample_antipodal(cloud, gripper, config=config, seed=seed).grasps

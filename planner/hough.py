@@ -29,6 +29,7 @@ PLANE, CYLINDER, OTHER = 0, 1, 2
 LABEL_NAMES = ("plane", "cylinder", "other")
 _CHI2_3_MEDIAN = 2.3660    # median of chi-square with 3 degrees of freedom
 _CHI2_3_975 = 9.3484       # 97.5 % quantile: LMedS inlier bound (Rousseeuw & Leroy 1987)
+_CHI2_3_999 = 16.266       # 99.9 % quantile: beyond it a point is not part of its bin's plane
 
 
 @dataclass(frozen=True)
@@ -92,15 +93,22 @@ def hough_coordinates(normals: np.ndarray, frame: np.ndarray) -> tuple[np.ndarra
 
 
 def robust_sigmas(coords: np.ndarray, rng: np.random.Generator, trials: int) -> np.ndarray:
-    """Descending robust standard deviations of (n, 3) points: LMedS minimum-volume ellipsoid.
+    """Descending robust standard deviations of (n, 3) points (see `robust_fit`)."""
+    return robust_fit(coords, rng, trials)[0]
+
+
+def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tuple[np.ndarray, np.ndarray]:
+    """Robust sigmas (descending) and members of (n, 3) points: LMedS minimum-volume ellipsoid.
 
     Random 4-point subsets give candidate ellipsoids; the one of least volume at the median
     Mahalanobis distance wins; points beyond the chi-square 97.5 % bound are dropped and the PCA
-    is taken over the rest.
+    is taken over the rest. `members` (n,) bool marks points within the 99.9 % bound of the final
+    fit: the points that belong to the fitted cluster.
     """
     n = len(coords)
     if n < 8:
-        return np.sqrt(np.clip(np.sort(np.linalg.eigvalsh(np.cov(coords.T) if n > 1 else np.zeros((3, 3))))[::-1], 0, None))
+        cov = np.cov(coords.T) if n > 1 else np.zeros((3, 3))
+        return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0, None)), np.ones(n, bool)
     sample = coords if n <= 2000 else coords[rng.choice(n, 2000, replace=False)]
     idx = rng.integers(len(sample), size=(trials, 4))
     subsets = sample[idx]                                     # (t, 4, 3)
@@ -119,8 +127,11 @@ def robust_sigmas(coords: np.ndarray, rng: np.random.Generator, trials: int) -> 
     inliers = coords[d2 <= _CHI2_3_975]
     if len(inliers) < 4:
         inliers = coords
-    eig = np.linalg.eigvalsh(np.cov(inliers.T))
-    return np.sqrt(np.clip(eig[::-1], 0.0, None))
+    mean, cov = inliers.mean(axis=0), np.cov(inliers.T)
+    eig = np.linalg.eigvalsh(cov)
+    diff = coords - mean
+    d2 = np.einsum("mi,ij,mj->m", diff, np.linalg.inv(cov + 1e-9 * np.eye(3)), diff)
+    return np.sqrt(np.clip(eig[::-1], 0.0, None)), d2 <= _CHI2_3_999
 
 
 def _local_coords(normals, rho, config: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -216,8 +227,9 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
         strong = np.array([int(np.argmax(votes))])
     slot = {tuple(uniq[b]): s for s, b in enumerate(strong)}
 
-    sig = np.array([robust_sigmas(_local_coords(normals[members[b]], rho[members[b]], config)[0],
-                                  rng, config.lmeds_trials) for b in strong])
+    fits = [robust_fit(_local_coords(normals[members[b]], rho[members[b]], config)[0], rng, config.lmeds_trials)
+            for b in strong]
+    sig = np.array([f[0] for f in fits])
     compact = sig[:, 0] <= config.plane_max_sigma
 
     # Merge: compact bins with compact neighbours (a face split by a boundary), curved bins with
@@ -284,6 +296,10 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
                 best, best_votes = bin_cluster[t], votes[strong[t]]
         bin_to_cluster[b] = best
     cluster = bin_to_cluster[inverse]
+    # A plane bin's outliers (e.g. a curved rim sharing the bin with a face) are not that plane.
+    for s, b in enumerate(strong):
+        if c_labels[bin_cluster[s]] == PLANE:
+            cluster[members[b][~fits[s][1]]] = -1
     labels = np.where(cluster >= 0, c_labels[np.maximum(cluster, 0)], OTHER)
     return HoughResult(labels=labels, cluster=cluster, bin_keys=uniq[strong], bin_votes=votes[strong],
                        bin_sigmas=sig, bin_cluster=bin_cluster, cluster_labels=c_labels,
