@@ -1,0 +1,12 @@
+"""MuJoCo simulation of plate grasps: build a scene, run trials, classify outcomes, write results."""
+from .batch import simulate, trial_result
+from .config import PhysicsConfig, physics_dict, resolve
+from .outcome import OUTCOMES, classify
+from .results import RESULTS_FORMAT, simulate_file
+from .scene import Scene, build_scene
+from .trial import TrialRecord, run_trial
+from .viewer import view_trial
+
+__all__ = ["simulate", "simulate_file", "run_trial", "trial_result", "classify", "PhysicsConfig",
+           "build_scene", "Scene", "TrialRecord", "OUTCOMES", "RESULTS_FORMAT", "physics_dict",
+           "resolve", "view_trial"]

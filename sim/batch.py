@@ -1,0 +1,88 @@
+"""Run many grasp trials of one object: one compiled scene per worker process, reused per trial.
+
+Workers are `spawn`-started processes (safe with MuJoCo and on every OS); each compiles the scene
+once in its initializer and resets MjData between trials. Every trial starts from the same reset
+state, so results do not depend on the number of workers or on scheduling; they are returned in
+grasp order.
+"""
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from opgrasp.errors import OpgraspError
+
+from .config import PROTOCOLS, PhysicsConfig, resolve
+from .outcome import classify
+from .scene import Scene, build_scene
+from .trial import run_trial
+
+_WORKER: dict = {}   # the worker process's own compiled scene (set by _init_worker, per process)
+
+
+def trial_result(scene: Scene, pose) -> dict:
+    """Run and classify one trial; a MuJoCo failure inside the trial becomes `unstable`."""
+    try:
+        return classify(run_trial(scene, pose), scene.physics)
+    except OpgraspError:
+        raise
+    except Exception as exc:  # mujoco raises plain errors (e.g. FatalError) on a broken state
+        return {"outcome": "unstable", "success": False, "lift_m": 0.0, "slip_m": 0.0,
+                "slip_max_m": 0.0, "tilt_deg": 0.0, "sim_seconds": 0.0, "contacts": [0, 0],
+                "contacts_end": [0, 0], "grip_width": None, "grip_width_end": None,
+                "detail": f"MuJoCo error: {type(exc).__name__}: {exc}"}
+
+
+def _init_worker(obj, gripper, physics, protocol):
+    _WORKER["scene"] = build_scene(obj, gripper, physics, protocol)
+
+
+def _run_chunk(items):
+    scene = _WORKER["scene"]
+    return [(i, trial_result(scene, pose)) for i, pose in items]
+
+
+def simulate(grasps, obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table",
+             top: int | None = None, workers: int = 1, progress=None) -> list[dict]:
+    """Simulate the first `top` grasps of `grasps` (a GraspSet, file order) on `obj`.
+
+    Returns one dict per grasp in order, each with `index` (position in the GraspSet) and the
+    fields of `outcome.classify`. `progress(n)` is called with the number of trials just finished
+    (tqdm's `update`). A diverging trial is `unstable`; the batch goes on.
+    """
+    if protocol not in PROTOCOLS:
+        raise OpgraspError(f"protocol '{protocol}' unknown; use one of {', '.join(PROTOCOLS)}")
+    if top is not None and top < 1:
+        raise OpgraspError(f"--top must be >= 1, got {top}")
+    if int(workers) < 1:
+        raise OpgraspError(f"--workers must be >= 1, got {workers}")
+    physics = resolve(physics, gripper)
+    poses = np.asarray(grasps.poses, dtype=float)[: top if top is not None else len(grasps)]
+    n = len(poses)
+    if n == 0:
+        return []
+    workers = min(int(workers), n)
+    items = list(enumerate(poses))
+    results: list = [None] * n
+    if workers == 1:
+        scene = build_scene(obj, gripper, physics, protocol)
+        for i, pose in items:
+            results[i] = trial_result(scene, pose)
+            if progress:
+                progress(1)
+    else:
+        size = max(1, min(16, n // (workers * 4)))
+        chunks = [items[k:k + size] for k in range(0, n, size)]
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(obj, gripper, physics, protocol)) as pool:
+            futures = [pool.submit(_run_chunk, c) for c in chunks]
+            for fut in as_completed(futures):
+                done = fut.result()
+                for i, res in done:
+                    results[i] = res
+                if progress:
+                    progress(len(done))
+    return [{"index": i, **res} for i, res in enumerate(results)]

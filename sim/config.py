@@ -1,0 +1,114 @@
+"""Every tunable number of the simulator (physics, protocol timing, success bounds), SI units.
+
+Defaults follow MuJoCo's own tuning guide (mujoco.readthedocs.io, modeling.html#model-tuning),
+the Menagerie Robotiq 2F-85 pads, and the published grasp protocols collected in
+shared/MUJOCO_NOTES.md (ACRONYM, DexGraspBench, GraspDataGen, robosuite). `dataclasses.asdict`
+of the resolved config (see `resolve`) is written into every results file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from opgrasp.errors import OpgraspError
+
+DEG = math.pi / 180.0
+PROTOCOLS = ("table", "float")
+INTEGRATORS = ("implicitfast", "implicit", "euler", "rk4")
+CONES = ("elliptic", "pyramidal")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Physics, protocol and outcome parameters of one simulation run (SI: m, s, N, kg, rad)."""
+
+    # -- engine
+    timestep: float = 0.002             # s; MuJoCo tuning guide: ~2 ms; creep did not depend on dt (notes §1)
+    integrator: str = "implicitfast"    # tuning guide; the engine default Euler is called "unfortunate"
+    cone: str = "elliptic"              # elliptic + impratio 10: 10x less creep than pyramidal (notes §1)
+    impratio: float = 10.0              # Menagerie 2F-85, DexGraspBench
+    noslip_iterations: int = 0          # 0: noslip costs 1.4-5x; creep at impratio 10 is ~0.13 mm/s
+    # -- contact: friction coefficients (sliding, torsional m, rolling m). Sliding 1.0 as ACRONYM and
+    # GraspDataGen; torsional 0.02 m as DexGraspBench (0.005 m pivoted an off-centre bar, notes §1);
+    # rolling 1e-4 m as robosuite's table.
+    friction: tuple = (1.0, 0.02, 1e-4)
+    pad_condim: int = 4                 # sliding + torsional friction on the pads (notes, DexGraspBench)
+    pad_solref: tuple = (0.004, 1.0)    # s, damping ratio; Menagerie 2F-85 pads; >= 2 * timestep
+    pad_solimp: tuple = (0.95, 0.99, 0.001, 0.5, 2.0)  # Menagerie 2F-85 pads (crisp contact)
+    # -- gripper drive
+    grip_force: float | None = None     # N per pad; None: the gripper asset's max_grip_force (20 N)
+    pad_kp: float = 2000.0              # N/m; force saturates at grip_force once 1 cm past contact
+    close_time: float = 0.3             # s; pads ramp from open to past-closed in this time
+    squeeze_time: float = 0.15          # s; pads keep squeezing before the lift (force settles)
+    # -- hand drive (3 actuated slides, see scene.py)
+    hand_kp: float = 20000.0            # N/m; 0.1 mm sag per 2 N of load, ~1 mm lag at 0.2 m/s
+    hand_force_limit: float = 400.0     # N per axis; bounded so a hand driven into the table stops
+    approach_distance: float = 0.05     # m; the hand starts this far back along -approach
+    approach_speed: float = 0.25        # m/s
+    # -- object
+    density: float | None = None        # kg/m^3; None: the object's density (builtins: ACRONYM's 150)
+    settle_time: float = 0.5            # s; table protocol lets the object come to rest first
+    # -- table protocol: lift and hold
+    lift_height: float = 0.10           # m; DexGraspBench tabletop variant lifts 0.1 m
+    lift_speed: float = 0.2             # m/s
+    hold_time: float = 1.0              # s; held in the air after the lift
+    # -- float protocol: gravity off while closing, then hold and pull (DexGraspBench / GraspDataGen)
+    float_hold_time: float = 0.3        # s; gravity on, no pull
+    pull_factor: float = 1.0            # x object weight; GraspDataGen tugs with 1 g*m, DexGraspBench ~10*m N
+    pull_time: float = 0.4              # s per direction; GraspDataGen 0.5 s, DexGraspBench 2 s
+    pull_directions: tuple = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0),
+                              (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0))  # world = object frame
+    # -- outcome bounds
+    slip_bound: float = 0.02            # m; object motion relative to the hand (DexGraspBench: 5 cm)
+    tilt_bound: float = 15.0 * DEG      # rad; object rotation relative to the hand (DexGraspBench: 15 deg)
+    push_bound: float = 0.01            # m; object pushed more than this before closing -> collision
+    lift_fraction: float = 0.5          # lifted needs the object to rise >= this x lift_height
+    record_every: int = 5               # steps between samples up to the end of the squeeze (10 ms)
+    record_every_held: int = 25         # steps between samples while lifting, holding, pulling (50 ms)
+    seed: int = 0                       # convex decomposition seed (the trials themselves draw nothing)
+
+    def __post_init__(self):
+        positive = ("timestep", "impratio", "pad_kp", "close_time", "hand_kp", "hand_force_limit",
+                    "approach_speed", "lift_height", "lift_speed", "pull_time", "slip_bound",
+                    "tilt_bound", "push_bound")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise OpgraspError(f"physics {name} must be > 0, got {getattr(self, name)}")
+        for name in ("approach_distance", "squeeze_time", "settle_time", "hold_time",
+                     "float_hold_time", "pull_factor", "noslip_iterations"):
+            if not getattr(self, name) >= 0:
+                raise OpgraspError(f"physics {name} must be >= 0, got {getattr(self, name)}")
+        if self.integrator not in INTEGRATORS:
+            raise OpgraspError(f"integrator '{self.integrator}' unknown; use one of {INTEGRATORS}")
+        if self.cone not in CONES:
+            raise OpgraspError(f"cone '{self.cone}' unknown; use one of {CONES}")
+        if len(self.friction) != 3 or min(self.friction) < 0:
+            raise OpgraspError("friction must be (sliding, torsional, rolling) >= 0")
+        if self.grip_force is not None and not self.grip_force > 0:
+            raise OpgraspError(f"grip_force must be > 0 N, got {self.grip_force}")
+        if self.density is not None and not self.density > 0:
+            raise OpgraspError(f"density must be > 0 kg/m^3, got {self.density}")
+        if int(self.record_every) < 1 or int(self.record_every_held) < 1:
+            raise OpgraspError("record_every must be >= 1 step")
+        if not 0 < self.lift_fraction <= 1:
+            raise OpgraspError("lift_fraction must be in (0, 1]")
+
+    def steps(self, seconds: float) -> int:
+        """Whole timesteps covering `seconds` (at least 1 for a positive duration)."""
+        return int(math.ceil(seconds / self.timestep - 1e-9)) if seconds > 0 else 0
+
+
+def resolve(physics: PhysicsConfig | None, gripper) -> PhysicsConfig:
+    """The config with `grip_force` filled from the gripper asset, as written into results."""
+    physics = physics or PhysicsConfig()
+    if physics.grip_force is None:
+        physics = dataclasses.replace(physics, grip_force=float(gripper.max_grip_force))
+    return physics
+
+
+def physics_dict(physics: PhysicsConfig) -> dict:
+    """JSON-ready `asdict` (tuples become lists)."""
+    def plain(v):
+        return [plain(x) for x in v] if isinstance(v, (tuple, list)) else v
+    return {k: plain(v) for k, v in dataclasses.asdict(physics).items()}

@@ -1,0 +1,72 @@
+"""The results file `*.results.json` (format `opgrasp.results/1`): simulate a grasp file, write it."""
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import Counter
+from pathlib import Path
+
+from opgrasp.errors import OpgraspError
+from opgrasp.planner.grasps import read_grasp_file, write_json_atomic
+from opgrasp.planner.gripper import Gripper
+from opgrasp.planner.objects import load_object
+
+from .batch import simulate
+from .config import PhysicsConfig, physics_dict, resolve
+from .outcome import OUTCOMES
+
+RESULTS_FORMAT = "opgrasp.results/1"
+
+
+def gripper_from_dict(data: dict) -> Gripper:
+    """The grasp file's `gripper` dict as a Gripper (unknown keys ignored, missing ones default)."""
+    if not isinstance(data, dict):
+        raise OpgraspError("grasp file 'gripper' must be an object of gripper dimensions; re-plan")
+    known = {f.name for f in dataclasses.fields(Gripper)}
+    return Gripper(**{k: v for k, v in data.items() if k in known})
+
+
+def object_from_info(info: dict):
+    """The grasp file's `object` dict back to an ObjectModel (source, scale, density)."""
+    if not isinstance(info, dict) or "source" not in info:
+        raise OpgraspError("grasp file 'object' lacks 'source' (builtin:NAME or a mesh path); re-plan")
+    obj = load_object(str(info["source"]), scale=info.get("scale"))
+    if "density" in info and float(info["density"]) != obj.density:
+        obj = dataclasses.replace(obj, density=float(info["density"]))
+    return obj
+
+
+def summarize(trials: list[dict]) -> dict:
+    """success_rate and outcome counts of a list of trials."""
+    counts = Counter(t["outcome"] for t in trials)
+    rate = (counts["lifted"] / len(trials)) if trials else 0.0
+    return {"success_rate": round(rate, 6), "outcomes": {k: counts.get(k, 0) for k in OUTCOMES}}
+
+
+def simulate_file(grasps_path, *, protocol: str = "table", top: int | None = None, workers: int = 1,
+                  out_path=None, physics: PhysicsConfig | None = None, progress=None) -> dict:
+    """Simulate a grasp file's grasps and write the results file atomically (if `out_path`).
+
+    Same inputs give an identical file except the wall-clock `timing` block.
+    """
+    data, grasps = read_grasp_file(grasps_path)
+    obj = object_from_info(data["object"])
+    gripper = gripper_from_dict(data["gripper"])
+    physics = resolve(physics, gripper)
+    if out_path is not None and not Path(out_path).parent.exists():
+        raise OpgraspError(f"output folder {Path(out_path).parent} does not exist; create it or choose another -o")
+    t0 = time.perf_counter()
+    trials = simulate(grasps, obj, gripper, physics, protocol=protocol, top=top, workers=workers,
+                      progress=progress)
+    wall = time.perf_counter() - t0
+    density = physics.density if physics.density is not None else obj.density
+    result = {"format": RESULTS_FORMAT, "grasps_file": str(grasps_path), "protocol": protocol,
+              "top": top, "object": {**obj.to_dict(), "density": density,
+                                     "mass": float(obj.mesh.volume * density)},
+              "gripper": gripper.to_dict(), "physics": physics_dict(physics), "trials": trials,
+              **summarize(trials),
+              "timing": {"wall_seconds": round(wall, 3), "workers": int(workers),
+                         "trials_per_second": round(len(trials) / wall, 2) if wall > 0 else None}}
+    if out_path is not None:
+        write_json_atomic(out_path, result)
+    return result

@@ -1,0 +1,315 @@
+"""Build and compile the MuJoCo scene of one protocol: plate gripper, free object, optional table.
+
+Built with `mujoco.MjSpec` from the gripper asset and the `ObjectModel` (no XML text).
+
+Hand drive (a choice, see MUJOCO_NOTES §3): the hand is one body carrying the palm with three
+*actuated slide joints* along its own x, y, z axes, driven by force-bounded `intvelocity`
+actuators (a position servo on an integrated velocity command), with gravity compensation. Every
+protocol moves the hand by translations only, so its orientation is a fixed per-trial frame:
+`set_hand_orientation` writes it into `model.body_quat` (an exact, infinitely stiff rotation)
+instead of a soft weld to a mocap body. Joints give the contact solver real hand velocities
+(direct mocap never lifted a cube, notes §3), avoid the weld data default bug, and a piecewise
+constant velocity command lets a whole phase run in one `mj_step(nstep=...)` call.
+
+Pads: two boxes on slide joints along the hand's closing axis (+x), coupled by a joint equality
+(symmetric, as a rack-and-pinion plate gripper; two independent force-limited pads would let a
+sideways pull carry object and pads along x). One `intvelocity` actuator on the tendon
+q_neg + q_pos ramps its target past contact; its force bound is the grip force, which acts on
+each pad, so each pad squeezes with exactly `grip_force` once closed (MuJoCo tuning guide).
+
+Object: a free body. Builtin parts become MuJoCo primitives (box, cylinder, sphere; a dome is a
+single convex mesh); any other mesh is split into convex parts by `coacd`, cached on disk under
+~/.cache/opgrasp/coacd keyed by the mesh hash. Mass, centre of mass and inertia are set
+explicitly from the original watertight mesh and the density.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from opgrasp.errors import OpgraspError
+
+from .config import PROTOCOLS, PhysicsConfig, resolve
+
+# Geom roles for contact bookkeeping (index into Scene.geom_role).
+ROLE_OTHER, ROLE_PAD_NEG, ROLE_PAD_POS, ROLE_PALM, ROLE_OBJECT, ROLE_TABLE = range(6)
+GRAVITY = (0.0, 0.0, -9.81)
+_COMPILE_QUAT = (0.9, 0.1, 0.3, 0.3)   # non-identity at compile so no same-frame shortcut is baked in
+_INTEGRATOR = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+               "euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4}
+_CONE = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
+
+
+@dataclass
+class Scene:
+    """A compiled scene and the ids a trial needs (names looked up once, at build time).
+
+    model, data : the compiled model and its one reusable MjData
+    object_mass : kg; object_com : (3,) m, object frame
+    geom_role : (ngeom,) int, ROLE_* of each geom
+    """
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    protocol: str
+    physics: PhysicsConfig
+    gripper: object
+    object_name: str
+    object_mass: float
+    object_com: np.ndarray
+    geom_role: np.ndarray
+    hand_body: int
+    object_body: int
+    hand_qpos: np.ndarray        # (3,) qpos addresses of the hand slides (hand x, y, z)
+    hand_dof: np.ndarray         # (3,) dof addresses
+    pad_qpos: np.ndarray         # (2,) qpos addresses of the pad slides (pad at -x, pad at +x)
+    pad_dof: np.ndarray
+    object_qpos: int             # qpos address of the object's free joint (7 values)
+    object_dof: int
+    hand_act: np.ndarray         # (3,) actuator ids = act ids (hand)
+    pad_act: np.ndarray          # (1,) actuator id of the grip (tendon q_neg + q_pos)
+    pad_close_target: float      # m, grip tendon target past contact (activation upper bound)
+    settled_qpos: np.ndarray | None = None   # object rest pose on the table (7,), set by settle()
+    extra: dict = field(default_factory=dict)
+
+    def reset(self) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+
+
+def set_hand_orientation(scene: Scene, rotation: np.ndarray) -> None:
+    """Fix the hand's world orientation for the next trial ((3, 3) rotation, gripper -> world)."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=float).ravel())
+    scene.model.body_quat[scene.hand_body] = quat
+    mujoco.mj_setConst(scene.model, scene.data)
+
+
+def _principal_inertia(mesh, mass: float):
+    """Mass, COM, principal moments and their frame quaternion from a watertight mesh."""
+    if not mesh.is_watertight or mesh.volume <= 0:
+        raise OpgraspError("object mesh is not watertight (or has no volume); repair it so its mass "
+                           "and inertia can be computed (e.g. trimesh.repair or a remesher)")
+    com = np.asarray(mesh.center_mass, dtype=float)
+    inertia = np.asarray(mesh.moment_inertia, dtype=float) * (mass / mesh.mass)
+    moments, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] *= -1
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(axes).ravel())
+    moments = np.maximum(moments, 1e-9 * max(moments.max(), 1e-12))
+    return com, moments, quat
+
+
+def _dome_hull(part: dict) -> tuple[np.ndarray, np.ndarray]:
+    from opgrasp.planner.objects import part_mesh
+    hull = part_mesh(part).convex_hull
+    return np.asarray(hull.vertices, dtype=float), np.asarray(hull.faces, dtype=np.int32)
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("OPGRASP_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "opgrasp")
+    return Path(root) / "coacd"
+
+
+def convex_parts(mesh, *, seed: int = 0, threshold: float = 0.05, max_hull_vertices: int = 64):
+    """Convex decomposition (coacd) of a mesh, cached on disk by mesh hash and parameters.
+
+    Returns a list of (vertices (n, 3) float, faces (f, 3) int) in the mesh frame.
+    """
+    verts = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    key = hashlib.sha256(verts.tobytes() + faces.tobytes()
+                         + repr((seed, threshold, max_hull_vertices)).encode()).hexdigest()[:32]
+    path = _cache_dir() / f"{key}.npz"
+    if path.is_file():
+        with np.load(path) as z:
+            n = int(z["n"])
+            return [(z[f"v{i}"], z[f"f{i}"]) for i in range(n)]
+    try:
+        import coacd
+    except ImportError as exc:
+        raise OpgraspError("convex decomposition needs the 'coacd' package; pip install coacd") from exc
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(verts, faces), threshold=threshold, seed=seed,
+                            max_ch_vertex=max_hull_vertices)
+    parts = [(np.asarray(v, dtype=float), np.asarray(f, dtype=np.int32)) for v, f in parts]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, n=len(parts), **{f"v{i}": v for i, (v, _) in enumerate(parts)},
+             **{f"f{i}": f for i, (_, f) in enumerate(parts)})
+    os.replace(tmp, path)
+    return parts
+
+
+def _add_object(spec: mujoco.MjSpec, obj, physics: PhysicsConfig):
+    density = physics.density if physics.density is not None else obj.density
+    mass = float(obj.mesh.volume * density)
+    com, moments, iquat = _principal_inertia(obj.mesh, mass)
+    body = spec.worldbody.add_body(name="object")
+    body.add_freejoint(name="object_free")
+    body.explicitinertial = True
+    body.mass = mass
+    body.ipos = com
+    body.iquat = iquat
+    body.inertia = moments
+
+    def geom(name, **kw):
+        g = body.add_geom(name=name, **kw)
+        g.condim = physics.pad_condim
+        g.friction = list(physics.friction)
+        g.contype, g.conaffinity = 1, 1
+        g.density = 0.0
+        g.rgba = [0.8, 0.5, 0.2, 1.0]
+        return g
+
+    if obj.parts:
+        for i, part in enumerate(obj.parts):
+            kind = part["type"]
+            pos = [float(v) for v in part.get("pos", (0.0, 0.0, 0.0))]
+            if kind == "box":
+                geom(f"object_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos,
+                     size=[0.5 * float(s) for s in part["size"]])
+            elif kind == "cylinder":
+                geom(f"object_{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=pos,
+                     size=[float(part["radius"]), 0.5 * float(part["height"]), 0.0])
+            elif kind == "sphere":
+                geom(f"object_{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=pos,
+                     size=[float(part["radius"]), 0.0, 0.0])
+            elif kind == "dome":
+                v, f = _dome_hull(part)
+                spec.add_mesh(name=f"object_mesh_{i}", uservert=v.ravel().tolist(),
+                              userface=f.ravel().tolist())
+                geom(f"object_{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_mesh_{i}")
+            else:
+                raise OpgraspError(f"unknown part type '{kind}'; use box, cylinder, sphere or dome")
+    else:
+        for i, (v, f) in enumerate(convex_parts(obj.mesh, seed=physics.seed)):
+            spec.add_mesh(name=f"object_mesh_{i}", uservert=v.ravel().tolist(),
+                          userface=f.ravel().tolist())
+            geom(f"object_{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_mesh_{i}")
+    return mass, com
+
+
+def _add_gripper(spec: mujoco.MjSpec, gripper, physics: PhysicsConfig) -> float:
+    """Palm + two box pads (gripper frame of DESIGN.md); returns the pad close target (m)."""
+    half_open, t = 0.5 * gripper.max_opening, gripper.finger_thickness
+    hw, hl = 0.5 * gripper.finger_width, 0.5 * gripper.finger_length
+    hand = spec.worldbody.add_body(name="hand", quat=list(_COMPILE_QUAT), gravcomp=1.0)
+    for axis, name in zip(np.eye(3), ("hand_x", "hand_y", "hand_z")):
+        hand.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis.tolist())
+    palm = hand.add_geom(name="palm", type=mujoco.mjtGeom.mjGEOM_BOX,
+                         size=[half_open + t, hw, 0.5 * gripper.palm_depth],
+                         pos=[0.0, 0.0, -(hl + gripper.palm_clearance + 0.5 * gripper.palm_depth)])
+    palm.mass = gripper.palm_mass
+    palm.rgba = [0.3, 0.3, 0.35, 1.0]
+    for sign, name in ((-1.0, "pad_neg"), (1.0, "pad_pos")):
+        pad = hand.add_body(name=name, pos=[sign * (half_open + 0.5 * t), 0.0, 0.0], gravcomp=1.0)
+        pad.add_joint(name=f"{name}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-sign, 0.0, 0.0],
+                      range=[0.0, half_open - 0.0005], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        g = pad.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * t, hw, hl])
+        g.mass = gripper.finger_mass
+        g.priority = 1
+        g.condim = physics.pad_condim
+        g.friction = list(physics.friction)
+        g.solref = list(physics.pad_solref)
+        g.solimp = list(physics.pad_solimp)
+        g.rgba = [0.2, 0.4, 0.9, 1.0]
+    for g in (palm,):
+        g.contype, g.conaffinity = 1, 0
+    for name in ("hand_x", "hand_y", "hand_z"):
+        a = spec.add_actuator(name=f"act_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.set_to_intvelocity(kp=physics.hand_kp, dampratio=1.0)
+        a.actrange = [-10.0, 10.0]
+        a.ctrlrange = [-2.0, 2.0]
+        a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.forcerange = [-physics.hand_force_limit, physics.hand_force_limit]
+        a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    # Pads are coupled like a real parallel gripper (rack and pinion): a joint equality keeps
+    # them symmetric, and one actuator on the tendon q_neg + q_pos squeezes each pad with its force.
+    spec.add_equality(name="pad_mimic", type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                      name1="pad_pos_slide", name2="pad_neg_slide",
+                      data=[0.0, 1.0] + [0.0] * 10, solref=list(physics.pad_solref))
+    tendon = spec.add_tendon(name="grip")
+    tendon.wrap_joint("pad_neg_slide", 1.0)
+    tendon.wrap_joint("pad_pos_slide", 1.0)
+    target = 2.0 * half_open + max(2.0 * physics.grip_force / physics.pad_kp, 0.01)
+    a = spec.add_actuator(name="act_grip", target="grip", trntype=mujoco.mjtTrn.mjTRN_TENDON)
+    a.set_to_intvelocity(kp=physics.pad_kp, dampratio=1.0)
+    a.actrange = [0.0, target]
+    a.ctrlrange = [-5.0, 5.0]
+    a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    a.forcerange = [-physics.grip_force, physics.grip_force]
+    a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    return target
+
+
+def build_spec(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table"):
+    """The MjSpec of one protocol's scene (before compiling), plus object mass, COM, pad target."""
+    if protocol not in PROTOCOLS:
+        raise OpgraspError(f"protocol '{protocol}' unknown; use one of {', '.join(PROTOCOLS)}")
+    physics = resolve(physics, gripper)
+    spec = mujoco.MjSpec()
+    spec.modelname = f"opgrasp_{obj.name}_{protocol}"
+    opt = spec.option
+    opt.timestep = physics.timestep
+    opt.integrator = _INTEGRATOR[physics.integrator]
+    opt.cone = _CONE[physics.cone]
+    opt.impratio = physics.impratio
+    opt.noslip_iterations = int(physics.noslip_iterations)
+    opt.gravity = list(GRAVITY)
+    opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)   # divergence must stay visible
+    spec.worldbody.add_light(name="light", pos=[0.0, 0.0, 1.5], dir=[0.0, 0.0, -1.0])
+    if protocol == "table":
+        table = spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                        size=[0.5, 0.5, 0.01], rgba=[0.7, 0.7, 0.7, 1.0])
+        table.friction = list(physics.friction)
+        table.condim = 3
+        table.contype, table.conaffinity = 1, 1
+    mass, com = _add_object(spec, obj, physics)
+    target = _add_gripper(spec, gripper, physics)
+    return spec, physics, mass, com, target
+
+
+def build_scene(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table") -> Scene:
+    """Compile the scene for `obj` held by `gripper` under `protocol` ('table' or 'float')."""
+    spec, physics, mass, com, target = build_spec(obj, gripper, physics, protocol)
+    try:
+        model = spec.compile()
+    except Exception as exc:  # mujoco raises ValueError with the compiler's message
+        raise OpgraspError(f"MuJoCo could not compile the scene of {obj.name}: {exc}; "
+                           "check the object's mesh and the physics values") from exc
+    data = mujoco.MjData(model)
+
+    def jid(name):
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    def aid(name):
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+    role = np.full(model.ngeom, ROLE_OTHER, dtype=np.int8)
+    obj_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
+    role[model.geom_bodyid == obj_body] = ROLE_OBJECT
+    for name, r in (("pad_neg", ROLE_PAD_NEG), ("pad_pos", ROLE_PAD_POS), ("palm", ROLE_PALM),
+                    ("table", ROLE_TABLE)):
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if gid >= 0:
+            role[gid] = r
+    hand_j = [jid(n) for n in ("hand_x", "hand_y", "hand_z")]
+    pad_j = [jid(n) for n in ("pad_neg_slide", "pad_pos_slide")]
+    obj_j = jid("object_free")
+    return Scene(model=model, data=data, protocol=protocol, physics=physics, gripper=gripper,
+                 object_name=obj.name, object_mass=mass, object_com=np.asarray(com, dtype=float),
+                 geom_role=role, hand_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand"),
+                 object_body=obj_body,
+                 hand_qpos=model.jnt_qposadr[hand_j].copy(), hand_dof=model.jnt_dofadr[hand_j].copy(),
+                 pad_qpos=model.jnt_qposadr[pad_j].copy(), pad_dof=model.jnt_dofadr[pad_j].copy(),
+                 object_qpos=int(model.jnt_qposadr[obj_j]), object_dof=int(model.jnt_dofadr[obj_j]),
+                 hand_act=np.array([aid(f"act_hand_{a}") for a in "xyz"]),
+                 pad_act=np.array([aid("act_grip")]),
+                 pad_close_target=float(target))
