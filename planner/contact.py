@@ -10,6 +10,8 @@ per cm^2) and 5 mm cells a fully covered pad reads about 0.9 of its area (empty 
 """
 from __future__ import annotations
 
+from itertools import chain
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -19,10 +21,12 @@ from opgrasp.planner.gripper import Gripper
 FACING_COS = 0.5  # a touching point's normal is within 60 deg of the pad's inward direction
 
 
-def _flatten_hits(hits) -> tuple[np.ndarray, np.ndarray]:
-    lengths = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+def ball_pairs(tree: cKDTree, centers: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
+    """All (i, j) with tree point j within `radius` of centers[i], as two flat index arrays."""
+    hits = tree.query_ball_point(centers, radius)
+    lengths = np.fromiter(map(len, hits), dtype=np.int64, count=len(hits))
     i = np.repeat(np.arange(len(hits)), lengths)
-    j = np.fromiter((k for h in hits for k in h), dtype=np.int64, count=int(lengths.sum()))
+    j = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(lengths.sum()))
     return i, j
 
 
@@ -45,7 +49,7 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
         return areas
     for side, sign in enumerate((-1.0, 1.0)):
         pad_centers = centers + sign * (widths / 2)[:, None] * x_axes
-        i, j = _flatten_hits(tree.query_ball_point(pad_centers, radius))
+        i, j = ball_pairs(tree, pad_centers, radius)
         rel = points[j] - pad_centers[i]
         near = np.abs(np.einsum("ij,ij->i", rel, x_axes[i])) <= config.contact_tolerance
         facing = sign * np.einsum("ij,ij->i", normals[j], x_axes[i]) >= FACING_COS

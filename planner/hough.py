@@ -109,7 +109,7 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tup
     if n < 8:
         cov = np.cov(coords.T) if n > 1 else np.zeros((3, 3))
         return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0, None)), np.ones(n, bool)
-    sample = coords if n <= 2000 else coords[rng.choice(n, 2000, replace=False)]
+    sample = coords if n <= 600 else coords[rng.choice(n, 600, replace=False)]
     idx = rng.integers(len(sample), size=(trials, 4))
     subsets = sample[idx]                                     # (t, 4, 3)
     means = subsets.mean(axis=1)
@@ -117,20 +117,20 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tup
     covs = np.einsum("tki,tkj->tij", dev, dev) / 3.0 + 1e-6 * np.eye(3)
     inv = np.linalg.inv(covs)
     diff = sample[None, :, :] - means[:, None, :]            # (t, m, 3)
-    d2 = np.einsum("tmi,tij,tmj->tm", diff, inv, diff)
+    d2 = np.sum((diff @ inv) * diff, axis=2)
     med = np.median(d2, axis=1)
     volume = np.linalg.det(covs) * med ** 3
     best = int(np.argmin(volume))
     scale = covs[best] * max(med[best], 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
     diff = coords - means[best]
-    d2 = np.einsum("mi,ij,mj->m", diff, np.linalg.inv(scale), diff)
+    d2 = np.sum((diff @ np.linalg.inv(scale)) * diff, axis=1)
     inliers = coords[d2 <= _CHI2_3_975]
     if len(inliers) < 4:
         inliers = coords
     mean, cov = inliers.mean(axis=0), np.cov(inliers.T)
     eig = np.linalg.eigvalsh(cov)
     diff = coords - mean
-    d2 = np.einsum("mi,ij,mj->m", diff, np.linalg.inv(cov + 1e-9 * np.eye(3)), diff)
+    d2 = np.sum((diff @ np.linalg.inv(cov + 1e-9 * np.eye(3))) * diff, axis=1)
     return np.sqrt(np.clip(eig[::-1], 0.0, None)), d2 <= _CHI2_3_999
 
 
@@ -252,6 +252,9 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
         groups.setdefault(uf.find(s), []).append(s)
 
     def summarise(slots):
+        if len(slots) == 1:                     # a single bin: reuse its fit
+            idx = members[strong[slots[0]]]
+            return sig[slots[0]], _perpendicular_frame(normals[idx])[2], len(idx)
         idx = cluster_points(slots)
         coords, axis = _local_coords(normals[idx], rho[idx], config)
         sigmas = robust_sigmas(coords, rng, config.lmeds_trials)

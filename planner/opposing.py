@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from opgrasp.planner.config import PlannerConfig
+from opgrasp.planner.contact import ball_pairs
 from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import CYLINDER, PLANE
 from opgrasp.planner.voxels import VoxelGrid
@@ -42,11 +43,7 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     half_w = gripper.finger_width / 2
     widen = np.where(voxels.labels == PLANE, 0.0, reach * np.tan(config.cone_half_angle))
     radius = np.hypot(reach / 2, half_w + widen)
-    tree = cKDTree(c)
-    hits = tree.query_ball_point(c - n * (reach / 2), radius)
-    lengths = np.fromiter((len(h) for h in hits), dtype=np.int64, count=v)
-    a = np.repeat(np.arange(v), lengths)
-    b = np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(lengths.sum()))
+    a, b = ball_pairs(cKDTree(c), c - n * (reach / 2), radius)
 
     d = np.einsum("ij,ij->i", c[a] - c[b], n[a])
     lateral = (c[b] - c[a]) + d[:, None] * n[a]

@@ -55,30 +55,20 @@ def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) 
     return e1, np.cross(x, e1)
 
 
-def _clearance(centers, x, e1, e2, angles, obstacles, gripper: Gripper) -> np.ndarray:
-    """(m, r) reason code: 0 clear, 3 palm hit, 4 plate hit, for the approach along +z."""
+def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -> np.ndarray:
+    """(k,) reason code for (k, 4, 4) poses: 0 clear, 3 palm hit, 4 plate hit on the way in.
+
+    obstacles : (u, 3) points of the object, object frame. Coordinates of every obstacle in every
+    gripper frame come from three (k, u) matrix products.
+    """
+    axes, origin = poses[:, :3, :3], poses[:, :3, 3]
+    local = [axes[:, :, i] @ obstacles.T - np.einsum("ij,ij->i", axes[:, :, i], origin)[:, None] for i in range(3)]
+    lx, ly, lz = np.abs(local[0]), np.abs(local[1]), local[2]
     half_open = gripper.max_opening / 2
-    outer = half_open + gripper.finger_thickness
-    palm_front = -(gripper.finger_length / 2 + gripper.palm_clearance)
-    # Only obstacles inside the hand's slab |x| <= outer can be hit; find them per centre.
-    rel_all = obstacles[None, :, :] - centers[:, None, :]            # (m, u, 3)
-    lx = np.einsum("mui,mi->mu", rel_all, x)
-    mi, ui = np.nonzero(np.abs(lx) <= outer)
-    rel = rel_all[mi, ui]
-    u = np.einsum("ij,ij->i", rel, e1[mi])[:, None]
-    v = np.einsum("ij,ij->i", rel, e2[mi])[:, None]
-    z = u * np.cos(angles) + v * np.sin(angles)
-    y = u * np.sin(angles) - v * np.cos(angles)
-    in_y = np.abs(y) <= gripper.finger_width / 2
-    ax = np.abs(lx[mi, ui])[:, None]
-    palm = in_y & (z <= palm_front)
-    plate = in_y & (z <= gripper.finger_length / 2) & (ax >= half_open)
-    m, r = len(centers), len(angles)
-    hit_palm = np.zeros((m, r), bool)
-    hit_plate = np.zeros((m, r), bool)
-    np.logical_or.at(hit_palm, mi, palm)
-    np.logical_or.at(hit_plate, mi, plate)
-    return np.where(hit_palm, 3, np.where(hit_plate, 4, 0))
+    in_slab = (lx <= half_open + gripper.finger_thickness) & (ly <= gripper.finger_width / 2)
+    palm = (in_slab & (lz <= -(gripper.finger_length / 2 + gripper.palm_clearance))).any(axis=1)
+    plate = (in_slab & (lx >= half_open) & (lz <= gripper.finger_length / 2)).any(axis=1)
+    return np.where(palm, 3, np.where(plate, 4, 0))
 
 
 def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
@@ -96,12 +86,9 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     tree = cKDTree(points) if tree is None else tree
     areas = pad_contact_areas(centers, x, widths, e1, e2, angles, points, normals, tree, gripper, config)
 
-    reason = np.zeros((m, steps), dtype=np.int64)
-    if config.check_palm and m:
-        reason = _clearance(centers, x, e1, e2, angles, voxels.occupied_centers, gripper)
-    reason = np.where((widths > gripper.max_opening)[:, None], 2, reason)
     threshold = config.min_contact_area_frac * gripper.pad_area
-    reason = np.where(areas.min(axis=2) < threshold, 1, reason)
+    reason = np.where(areas.min(axis=2) < threshold, 1, 0)
+    reason = np.where((widths > gripper.max_opening)[:, None], 2, reason).reshape(-1)
 
     z = np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :]
     xx = np.broadcast_to(x[:, None, :], z.shape)
@@ -110,5 +97,9 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     poses[..., :3, 0], poses[..., :3, 1], poses[..., :3, 2] = xx, y, z
     poses[..., :3, 3] = centers[:, None, :]
     poses[..., 3, 3] = 1.0
-    return Candidates(poses=poses.reshape(-1, 4, 4), widths=np.repeat(widths, steps),
-                      areas=areas.reshape(-1, 2), voxel=np.repeat(idx, steps), reason=reason.reshape(-1))
+    poses = poses.reshape(-1, 4, 4)
+    if config.check_palm:                        # only poses that passed area and width
+        test = np.flatnonzero(reason == 0)
+        reason[test] = hand_clearance(poses[test], voxels.occupied_centers, gripper)
+    return Candidates(poses=poses, widths=np.repeat(widths, steps),
+                      areas=areas.reshape(-1, 2), voxel=np.repeat(idx, steps), reason=reason)
