@@ -32,7 +32,7 @@ class PhysicsConfig:
     # -- contact: friction coefficients (sliding, torsional m, rolling m). Sliding 1.0 as ACRONYM and
     # GraspDataGen; torsional 0.02 m as DexGraspBench (0.005 m pivoted an off-centre bar, notes §1);
     # rolling 1e-4 m as robosuite's table.
-    friction: tuple = (1.0, 0.02, 1e-4)
+    friction: tuple = (1.0, 0.001, 1e-4)
     pad_condim: int = 4                 # sliding + torsional friction on the pads (notes, DexGraspBench)
     pad_solref: tuple = (0.004, 1.0)    # s, damping ratio; Menagerie 2F-85 pads; >= 2 * timestep
     pad_solimp: tuple = (0.95, 0.99, 0.001, 0.5, 2.0)  # Menagerie 2F-85 pads (crisp contact)

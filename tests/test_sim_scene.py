@@ -1,0 +1,114 @@
+"""Scene building: every scene compiles and steps without MuJoCo warnings; pads, mass, contacts."""
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from opgrasp.errors import OpgraspError
+from opgrasp.planner.gripper import load_gripper
+from opgrasp.planner.objects import ObjectModel, builtin_names, load_builtin
+from opgrasp.sim import PhysicsConfig, build_scene, run_trial
+from opgrasp.sim.scene import ROLE_OBJECT, ROLE_PAD_NEG, ROLE_PAD_POS, convex_parts, set_hand_orientation
+
+GRIPPER = load_gripper()
+FROM_ABOVE = np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])  # gripper +z = object -z, closing along x
+
+
+def pose(rot, pos):
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rot, pos
+    return out
+
+
+@pytest.mark.parametrize("protocol", ["table", "float"])
+@pytest.mark.parametrize("name", builtin_names())
+def test_every_builtin_scene_compiles_and_steps_without_warning(name, protocol):
+    scene = build_scene(load_builtin(name), GRIPPER, protocol=protocol)
+    m, d = scene.model, scene.data
+    top = float(load_builtin(name).mesh.bounds[1, 2])
+    rec = run_trial(scene, pose(FROM_ABOVE, [0.0, 0.0, top + 0.2]))   # closes on air far above
+    assert not rec.diverged, rec.diverge_reason
+    assert not d.warning.number.any()
+    assert np.isfinite(d.qpos).all() and d.time > 1.0
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and m.opt.impratio == 10.0
+    assert (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table") >= 0) == (protocol == "table")
+
+
+def test_object_mass_and_inertia_come_from_the_mesh_and_density():
+    box = load_builtin("box")                                   # 8 x 12 x 16 cm at 150 kg/m^3
+    scene = build_scene(box, GRIPPER, PhysicsConfig(density=500.0))
+    body = scene.object_body
+    mass = 0.08 * 0.12 * 0.16 * 500.0
+    assert scene.model.body_mass[body] == pytest.approx(mass, rel=1e-6)
+    expected = sorted(mass / 12 * np.array([0.12**2 + 0.16**2, 0.08**2 + 0.16**2, 0.08**2 + 0.12**2]))
+    assert sorted(scene.model.body_inertia[body]) == pytest.approx(expected, rel=1e-4)
+    assert scene.model.body_ipos[body] == pytest.approx([0.0, 0.0, 0.08], abs=1e-9)
+
+
+def test_pads_match_the_gripper_asset_and_open_to_max_opening():
+    scene = build_scene(load_builtin("box"), GRIPPER)
+    m, d = scene.model, scene.data
+    set_hand_orientation(scene, np.eye(3))
+    mujoco.mj_resetData(m, d)
+    d.qpos[scene.hand_qpos] = [0.0, 0.0, 1.0]
+    mujoco.mj_forward(m, d)
+    pads = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("pad_neg", "pad_pos")]
+    faces = d.geom_xpos[pads, 0] + np.array([1, -1]) * m.geom_size[pads, 0]
+    assert faces == pytest.approx([-GRIPPER.max_opening / 2, GRIPPER.max_opening / 2], abs=1e-9)
+    assert 2 * m.geom_size[pads[0], 1] == pytest.approx(GRIPPER.finger_width)
+    assert 2 * m.geom_size[pads[0], 2] == pytest.approx(GRIPPER.finger_length)
+    assert m.actuator_forcerange[scene.pad_act[0]] == pytest.approx([-20.0, 20.0])   # N per pad
+
+
+def test_hand_orientation_is_applied_exactly():
+    scene = build_scene(load_builtin("box"), GRIPPER, protocol="float")
+    rot = trimesh.transformations.rotation_matrix(0.7, [0.3, -0.5, 0.8])[:3, :3]
+    set_hand_orientation(scene, rot)
+    mujoco.mj_resetData(scene.model, scene.data)
+    mujoco.mj_forward(scene.model, scene.data)
+    assert scene.data.xmat[scene.hand_body].reshape(3, 3) == pytest.approx(rot, abs=1e-9)
+
+
+def test_flat_pad_on_flat_box_face_gives_several_contacts():
+    scene = build_scene(load_builtin("box"), GRIPPER)
+    run_trial(scene, pose(FROM_ABOVE, [0.0, 0.0, 0.135]))
+    d = scene.data
+    roles = np.sort(scene.geom_role[d.contact.geom[:d.ncon]], axis=1)
+    per_pad = [np.count_nonzero((roles[:, 0] == r) & (roles[:, 1] == ROLE_OBJECT))
+               for r in (ROLE_PAD_NEG, ROLE_PAD_POS)]
+    assert min(per_pad) >= 4, per_pad   # box-box: 4 corners of the overlap
+
+
+def test_mesh_object_is_decomposed_with_coacd_and_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("OPGRASP_CACHE", str(tmp_path))
+    l_shape = trimesh.boolean.union([trimesh.creation.box([0.06, 0.02, 0.02]),
+                                     trimesh.creation.box([0.02, 0.02, 0.06])], engine="manifold")
+    parts = convex_parts(l_shape, seed=0)
+    assert len(parts) >= 2 and len(list((tmp_path / "coacd").glob("*.npz"))) == 1
+    again = convex_parts(l_shape, seed=0)
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(parts, again))
+    obj = ObjectModel(name="l", source="test", mesh=l_shape, density=150.0)
+    scene = build_scene(obj, GRIPPER, protocol="float")
+    assert np.count_nonzero(scene.geom_role == ROLE_OBJECT) == len(parts)
+    assert scene.object_mass == pytest.approx(l_shape.volume * 150.0)
+
+
+def test_non_watertight_mesh_is_refused_with_a_fix():
+    open_mesh = trimesh.creation.box([0.05, 0.05, 0.05])
+    open_mesh.update_faces(np.arange(len(open_mesh.faces) - 2))
+    obj = ObjectModel(name="open", source="test", mesh=open_mesh)
+    with pytest.raises(OpgraspError, match="watertight"):
+        build_scene(obj, GRIPPER)
+
+
+def test_bad_physics_values_are_refused():
+    with pytest.raises(OpgraspError, match="timestep"):
+        PhysicsConfig(timestep=0.0)
+    with pytest.raises(OpgraspError, match="cone"):
+        PhysicsConfig(cone="round")
+    with pytest.raises(OpgraspError, match="protocol"):
+        build_scene(load_builtin("box"), GRIPPER, protocol="space")
+    assert dataclasses.asdict(PhysicsConfig())["friction"] == (1.0, 0.001, 1e-4)
