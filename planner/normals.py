@@ -18,7 +18,10 @@ Orientation rule (PCA gives a line, not a direction):
 Limits: without a viewpoint, a non-convex surface that faces the centroid (a mug's inner wall,
 the inside of a bowl, the concave side of a banana) gets a confident, wrong, inward normal that
 consistency does not overturn; give viewpoints for such clouds. Normals at sharp edges are the
-average of both faces (up to 45 deg off), over a band about one neighbourhood radius wide.
+average of both faces (up to 45 deg off), over a band about one neighbourhood radius wide; a wall
+thinner than that radius (a 4 mm plate at k = 16 and 10 points/cm^2) mixes both of its faces and
+its normals are unreliable in direction and sign. In a merged multi-view cloud, an edge between
+faces seen from different cameras can get an averaged normal facing away from its point's camera.
 Position noise tilts normals by roughly atan(noise / neighbourhood radius): raise k for noisy clouds.
 """
 from __future__ import annotations
