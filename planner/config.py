@@ -54,6 +54,7 @@ class PlannerConfig:
     contact_tolerance: float = 0.0025   # m; surface within this of the pad plane touches the pad (= position noise sigma; a sphere then reads < half a pad)
     contact_cell: float = 0.005         # m; grid on the pad on which covered area is counted
     min_contact_area_frac: float = 0.5  # of the pad's area, on both pads (paper: "large enough")
+    contact_max_points_per_voxel: int = 12  # thins dense clouds for the contact search only (paper density: ~7)
     check_palm: bool = True             # reject poses whose palm or plates would hit the object
     # -- ranking (step 5)
     weight_area: float = 0.4

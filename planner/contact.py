@@ -38,15 +38,22 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
     e1, e2 : (m, 3) unit, the approach axis is z = cos(a) e1 + sin(a) e2 for a in `angles` (r,)
     Returns (m, r, 2) float, m^2.
     """
-    m, r = len(centers), len(angles)
+    # A pad rotated by 180 deg about x covers the same rectangle (mirrored cells): evaluate each
+    # angle modulo pi once when the cell grid is symmetric, and copy.
     cell = config.contact_cell
+    symmetric = all(abs(size / cell - round(size / cell)) < 1e-9 for size in (gripper.finger_width, gripper.finger_length))
+    all_angles = np.asarray(angles, dtype=float)
+    key = np.round(np.mod(all_angles, np.pi if symmetric else 2 * np.pi), 9)
+    unique, back = np.unique(key, return_inverse=True)
+    angles = unique
+    m, r = len(centers), len(angles)
     n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
     n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
     cos_a, sin_a = np.cos(angles), np.sin(angles)
     radius = np.hypot(gripper.finger_width, gripper.finger_length) / 2 + config.contact_tolerance
     areas = np.zeros((m, r, 2))
     if m == 0:
-        return areas
+        return areas[:, back.reshape(-1)]
     for side, sign in enumerate((-1.0, 1.0)):
         pad_centers = centers + sign * (widths / 2)[:, None] * x_axes
         i, j = ball_pairs(tree, pad_centers, radius)
@@ -67,4 +74,4 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
         covered[code] = True
         count = covered.reshape(m * r, n_y * n_z).sum(axis=1)
         areas[:, :, side] = np.minimum(count * cell * cell, gripper.pad_area).reshape(m, r)
-    return areas
+    return areas[:, back.reshape(-1)]

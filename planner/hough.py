@@ -215,7 +215,11 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     theta, phi = hough_coordinates(normals, frame)
     keys, n_theta, n_phi = _bin_index(theta, phi, rho, config)
 
-    uniq, inverse, votes = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    low = keys.min(axis=0)
+    span = keys.max(axis=0) - low + 1
+    code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
+    _, first, inverse, votes = np.unique(code, return_index=True, return_inverse=True, return_counts=True)
+    uniq = keys[first]
     inverse = inverse.reshape(-1)
     order = np.argsort(inverse, kind="stable")
     starts = np.concatenate([[0], np.cumsum(votes)])

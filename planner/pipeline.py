@@ -16,7 +16,7 @@ from opgrasp.planner.hough import LABEL_NAMES, HoughResult, classify_shapes
 from opgrasp.planner.opposing import Opposing, find_opposing
 from opgrasp.planner.rank import score_grasps
 from opgrasp.planner.search import REASONS, Candidates, search_candidates
-from opgrasp.planner.voxels import VoxelGrid, voxelize
+from opgrasp.planner.voxels import VoxelGrid, thin_per_voxel, voxelize
 
 MIN_POINTS = 10
 
@@ -57,8 +57,9 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     t2 = time.perf_counter()
     opposing = find_opposing(voxels, gripper, config)
     t3 = time.perf_counter()
-    tree = cKDTree(cloud.points)
-    cands = search_candidates(voxels, opposing, cloud.points, cloud.normals, hough.frame, gripper, config, tree)
+    keep = thin_per_voxel(cloud.points, hough.centroid, config.voxel_size, config.contact_max_points_per_voxel)
+    pts, nrm = cloud.points[keep], cloud.normals[keep]
+    cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config, cKDTree(pts))
     t4 = time.perf_counter()
     com = hough.centroid if center_of_mass is None else np.asarray(center_of_mass, dtype=float)
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose)

@@ -42,6 +42,28 @@ def _majority(inverse: np.ndarray, values: np.ndarray, n_voxels: int, n_values: 
     return table.reshape(n_voxels, n_values).argmax(axis=1)
 
 
+def _voxel_codes(points, origin, size):
+    keys = np.floor((points - origin) / size + 0.5).astype(np.int64)
+    low = keys.min(axis=0)
+    span = keys.max(axis=0) - low + 1
+    code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
+    return keys, code
+
+
+def thin_per_voxel(points, origin, size: float, cap: int) -> np.ndarray:
+    """Indices of at most `cap` points per voxel (the first ones in input order), sorted.
+
+    Keeps the contact-area search bounded for dense clouds (1M points) without changing it at
+    the paper's density (~7 points per 10 mm voxel).
+    """
+    _, code = _voxel_codes(points, origin, size)
+    order = np.argsort(code, kind="stable")
+    sorted_code = code[order]
+    starts = np.flatnonzero(np.r_[True, sorted_code[1:] != sorted_code[:-1]])
+    rank = np.arange(len(code)) - np.repeat(starts, np.diff(np.r_[starts, len(code)]))
+    return np.sort(order[rank < cap])
+
+
 def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: PlannerConfig = PlannerConfig()) -> VoxelGrid:
     """Integrate points into `config.voxel_size` voxels anchored at `origin` (the cloud's centroid).
 
@@ -49,11 +71,7 @@ def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: Pla
     (coherence below `voxel_min_coherence`, e.g. an edge mixing two faces), cannot carry a plate
     and are dropped here, as 5.1.2 allows.
     """
-    size = config.voxel_size
-    keys = np.floor((points - origin) / size + 0.5).astype(np.int64)
-    low = keys.min(axis=0)
-    span = keys.max(axis=0) - low + 1
-    code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
+    keys, code = _voxel_codes(points, origin, config.voxel_size)
     _, first, inverse, counts = np.unique(code, return_index=True, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     v = len(counts)
