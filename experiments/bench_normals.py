@@ -6,6 +6,8 @@ For the builtin box, cylinder and sphere, sampled at the paper's point counts wi
 2.5 mm position noise (the paper's sigma), for several k: the error angle between each estimated
 normal and its sample's true face normal (degrees, at the report edge), over all points and over
 points at least 1 cm from a sharp edge; the share of normals oriented inward (sign wrong); the time.
+Rows `everyday:mug / bowl / banana` show where the centroid orientation fails (hollow and concave
+shapes: inner walls come out inward; thin walls also mix both faces at small k).
 The paper's own normal noise (5 deg sigma per tangent axis) gives a mean error of about 6.3 deg,
 listed as the reference.
 """
@@ -26,6 +28,7 @@ from opgrasp.planner.normals import NormalConfig, estimate_normals
 from opgrasp.planner.objects import load_builtin
 
 OBJECTS = ("box", "cylinder", "sphere")
+NON_CONVEX = ("mug", "bowl", "banana")   # everyday set: where the centroid rule is known to fail
 NOISES = (0.0, 0.0025)      # m, position noise sigma per axis
 KS = (8, 16, 32, 64, 128)
 SHARP = math.radians(30.0)  # a mesh edge whose faces meet at more than this is sharp
@@ -84,6 +87,20 @@ def bench(seed: int = 0) -> dict:
                              "unsigned_all_median_deg": round(float(np.median(line)), 3),
                              "inward_share": round(float(np.mean(cos < 0)), 5),
                              "seconds": round(seconds, 4)})
+    for name in NON_CONVEX:
+        from opgrasp.planner.everyday import load_everyday
+        mesh = load_everyday(name).mesh
+        for noise in NOISES:
+            cloud = sample_cloud(mesh, SamplingConfig(points_count=8400, normal_noise_sigma=0.0,
+                                                      position_noise_sigma=noise), seed=seed)
+            for k in (16, 64):
+                est = estimate_normals(cloud.points, config=NormalConfig(k=k))
+                cos = np.einsum("ij,ij->i", est.normals, cloud.normals)
+                line = np.degrees(np.arccos(np.clip(np.abs(cos), 0, 1)))
+                rows.append({"object": f"everyday:{name}", "points": len(cloud), "position_noise_m": noise,
+                             "k": k, "all": _stats(np.degrees(np.arccos(np.clip(cos, -1, 1)))),
+                             "interior": {}, "unsigned_all_median_deg": round(float(np.median(line)), 3),
+                             "inward_share": round(float(np.mean(cos < 0)), 5)})
     ref = np.random.default_rng(0).normal(scale=math.radians(5.0), size=(200_000, 2))
     paper_mean = float(np.degrees(np.arctan(np.linalg.norm(ref, axis=1))).mean())
     return {"format": "opgrasp.bench_normals/1", "units": "deg (angles), m (noise), s",
@@ -105,11 +122,11 @@ def main(argv=None) -> int:
     result = bench(args.seed)
     write_json_atomic(args.output, result)
     for r in result["rows"]:
-        print(f"{r['object']:9s} noise {r['position_noise_m'] * 1000:3.1f} mm  k {r['k']:2d}  "
+        print(f"{r['object']:17s} noise {r['position_noise_m'] * 1000:3.1f} mm  k {r['k']:2d}  "
               f"median {r['all']['median_deg']:6.2f}  p95 {r['all']['p95_deg']:6.2f}  "
               f"interior median {r['interior'].get('median_deg', float('nan')):6.2f} "
               f"p95 {r['interior'].get('p95_deg', float('nan')):6.2f}  inward {r['inward_share']:.4f}  "
-              f"{r['seconds'] * 1000:6.1f} ms")
+              f"unsigned median {r['unsigned_all_median_deg']:6.2f}  {r.get('seconds', 0) * 1000:6.1f} ms")
     print(f"reference: the paper's 5 deg normal noise has mean error {result['paper_normal_noise_mean_error_deg']} deg")
     return 0
 
