@@ -10,9 +10,12 @@ from opgrasp.sim import PhysicsConfig, build_scene, run_trial, simulate, trial_r
 
 GRIPPER = load_gripper()
 FROM_ABOVE = np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])  # gripper +z = object -z, closing along x
-# Box: 8 x 12 x 16 cm, top at z = 0.16. Grasp origin at z = 0.135: pads span z 0.11-0.16 on the
-# 8 cm x faces, palm front face at z = 0.165 (5 mm above the top).
-BOX_CENTRED = 0.135
+HALF_PAD = GRIPPER.finger_length / 2
+# Box: 8 x 12 x 16 cm, top at z = 0.16. Grasp origin half a pad below the top (z = 0.135): pads span
+# z 0.11-0.16 on the 8 cm x faces, palm front face 5 mm (palm_clearance) above the top.
+BOX_TOP = float(load_builtin("box").mesh.bounds[1, 2])
+BOX_CENTRED = BOX_TOP - HALF_PAD
+CYL_TOP = float(load_builtin("cylinder").mesh.bounds[1, 2])
 # Long heavy bar: 6 x 30 x 8 cm at 1000 kg/m^3 = 1.44 kg; grasped across its 6 cm, from above.
 BAR = object_from_parts("bar", [{"type": "box", "size": [0.06, 0.30, 0.08], "pos": [0, 0, 0.04]}],
                         density=1000.0)
@@ -61,7 +64,7 @@ def test_hand_pose_through_the_table_is_a_collision(scenes):
 
 @pytest.mark.parametrize("protocol", ["table", "float"])
 def test_palm_driven_into_the_box_top_is_a_collision(scenes, protocol):
-    res = trial_result(scenes(load_builtin("box"), protocol), pose(z=0.10))   # palm 2.5 cm into the box
+    res = trial_result(scenes(load_builtin("box"), protocol), pose(z=BOX_CENTRED - 0.035))   # palm 3 cm into the box
     assert res["outcome"] == "collision", res
 
 
@@ -77,9 +80,9 @@ def test_heavy_bar_grasped_far_off_its_centre_of_mass_is_not_lifted(scenes):
 def test_tiny_contact_on_the_cylinder_rim_does_not_survive_the_pulls(scenes):
     cyl = load_builtin("cylinder")                              # top at z = 0.12
     scene = scenes(cyl, "float")
-    full = trial_result(scene, pose(z=0.10))                    # pads cover z 0.075-0.12
+    full = trial_result(scene, pose(z=CYL_TOP - 0.02))          # pads cover the top 4.5 cm
     assert full["outcome"] == "lifted", full
-    rim = trial_result(scene, pose(z=0.144))                    # pads overlap the top 1 mm only
+    rim = trial_result(scene, pose(z=CYL_TOP + HALF_PAD - 0.001))   # pads overlap the top 1 mm only
     assert rim["contacts"][0] >= 1 and rim["contacts"][1] >= 1  # it was grasped ...
     assert rim["outcome"] in ("dropped", "slipped"), rim       # ... but not held
 
@@ -88,7 +91,7 @@ def test_tiny_contact_on_the_cylinder_rim_does_not_survive_the_pulls(scenes):
 def test_pad_edge_on_the_cylinder_beyond_the_friction_cone_is_not_lifted(scenes, protocol):
     # Pads offset 3.9 cm along y: their inner edge meets the 3.5 cm radius at 45 deg from the closing
     # axis, past the friction cone of mu = 1, so the squeeze pushes the can out.
-    res = trial_result(scenes(load_builtin("cylinder"), protocol), pose(y=0.039, z=0.10))
+    res = trial_result(scenes(load_builtin("cylinder"), protocol), pose(y=0.039, z=CYL_TOP - 0.02))
     assert res["outcome"] != "lifted", res
 
 
@@ -128,3 +131,39 @@ def test_malformed_pose_is_refused(scenes):
     bad[:3, :3] *= 2.0
     with pytest.raises(OpgraspError, match="orthonormal"):
         run_trial(scene, bad)
+
+
+SIDE = np.column_stack([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])   # approach along object +y, closing x
+
+
+def centred_grasp(name):
+    """A centred grasp on the object's top part (box-quadric: its box, from the side)."""
+    obj = load_builtin(name)
+    if name == "box-quadric":
+        box = obj.parts[0]
+        return obj, pose(y=-box["size"][1] / 2 + HALF_PAD, z=box["pos"][2], rot=SIDE)
+    return obj, pose(z=float(obj.mesh.bounds[1, 2]) - HALF_PAD)
+
+
+@pytest.mark.parametrize("protocol", ["table", "float"])
+@pytest.mark.parametrize("name", ["sphere", "stacked-cylinders", "box-quadric", "cylinder"])
+def test_centred_grasp_on_every_builtin_is_lifted(scenes, name, protocol):
+    obj, grasp = centred_grasp(name)
+    res = trial_result(scenes(obj, protocol), grasp)
+    assert res["outcome"] == "lifted", res
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("protocol", ["table", "float"])
+@pytest.mark.parametrize("name", ["box", "cylinder"])
+def test_centred_grasps_within_5_mm_are_lifted(scenes, name, protocol):
+    obj, grasp = centred_grasp(name)
+    scene = scenes(obj, protocol)
+    outcomes = []
+    for dx in (-0.005, 0.0, 0.005):
+        for dy in (-0.005, 0.0, 0.005):
+            for dz in (0.0, 0.01):              # higher: pads cover 4 cm of 5
+                g = grasp.copy()
+                g[:3, 3] += [dx, dy, dz]
+                outcomes.append(trial_result(scene, g)["outcome"])
+    assert outcomes.count("lifted") == len(outcomes), outcomes
