@@ -40,7 +40,7 @@ class PlannerConfig:
     rho_bin: float = 0.03               # m
     min_bin_votes_frac: float = 0.005   # bins with fewer votes (share of all points) are noise
     lmeds_trials: int = 64              # random subsets for the LMedS (minimum-volume) fit
-    plane_max_sigma: float = 0.22       # bin widths: largest robust sigma of a plane cluster
+    plane_max_sigma: float = 0.18       # bin widths: largest robust sigma of a plane bin (noisy box faces: 0.10-0.15)
     curve_max_sigma: float = 0.30       # bin widths: 2nd sigma of a cylinder's curve
     # -- voxel integration (5.1.2)
     voxel_size: float = 0.010           # m; paper: 10 mm, the position error the hand tolerates

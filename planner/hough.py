@@ -236,17 +236,27 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     sig = np.array([f[0] for f in fits])
     compact = sig[:, 0] <= config.plane_max_sigma
 
-    # Merge: compact bins with compact neighbours (a face split by a boundary), curved bins with
-    # curved neighbours (a curve or surface crossing bins); never a face with a curved surface.
+    # Merge: compact neighbours whose clusters coincide (one face split by a bin boundary: mean
+    # normals and rho within half a bin), curved bins with curved neighbours (a curve or surface
+    # crossing bins); never a face with a curved surface.
+    mean_n = np.array([normals[members[b]].sum(axis=0) for b in strong])
+    mean_n /= np.linalg.norm(mean_n, axis=1, keepdims=True)
+    mid_rho = np.array([np.median(rho[members[b]]) for b in strong])
     uf = _UnionFind(len(strong))
     adjacency = []
     for s, b in enumerate(strong):
         for nb in _neighbours(tuple(uniq[b]), n_theta, n_phi):
             t = slot.get(nb)
-            if t is not None and t > s:
-                adjacency.append((s, t))
-                if compact[s] == compact[t]:
+            if t is None or t <= s:
+                continue
+            adjacency.append((s, t))
+            if compact[s] and compact[t]:
+                same = (mean_n[s] @ mean_n[t] >= np.cos(config.theta_bin / 2)
+                        and abs(mid_rho[s] - mid_rho[t]) <= config.rho_bin / 2)
+                if same:
                     uf.union(s, t)
+            elif not compact[s] and not compact[t]:
+                uf.union(s, t)
 
     def cluster_points(roots_members):
         return np.concatenate([members[strong[s]] for s in roots_members])

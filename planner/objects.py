@@ -69,9 +69,15 @@ def part_mesh(part: dict) -> trimesh.Trimesh:
     elif kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=4, radius=part["radius"])
     elif kind == "dome":
-        # Half-ellipsoid of revolution: profile (r, z) from the rim up to the apex, base disc closed.
-        t = np.linspace(0.0, np.pi / 2, 33)
-        profile = np.column_stack([part["radius"] * np.cos(t), part["height"] * np.sin(t)])
+        # Spherical cap (a quadric) of base radius a and height h <= a: sphere radius
+        # R = (a^2 + h^2) / 2h; the profile (r, z) runs from the rim up to the apex.
+        a, h = part["radius"], part["height"]
+        if not 0 < h <= a:
+            raise OpgraspError(f"dome height must be in (0, radius], got height {h} and radius {a}")
+        big = (a * a + h * h) / (2 * h)
+        rim = np.arcsin(a / big)
+        t = np.linspace(rim, 0.0, 33)
+        profile = np.column_stack([big * np.sin(t), h - big * (1 - np.cos(t))])
         profile = np.vstack([[0.0, 0.0], profile])
         mesh = trimesh.creation.revolve(profile, sections=128)
     else:

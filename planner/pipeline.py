@@ -162,7 +162,6 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
         com = model.center_of_mass
         object_info = model.to_dict()
         sampling_info = config_to_dict(sampling)
-        _check_fits(model.mesh.extents, gripper)
     elif points is not None:
         cloud = load_points(points)
         object_info = {"name": str(points), "source": f"points:{points}", "frame": "object"}
@@ -170,12 +169,14 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
         object_info = {"name": "cloud", "source": "cloud", "frame": "object"}
     result = plan_cloud(cloud, gripper, config, center_of_mass=com, from_pose=from_pose,
                         keep_rejected=keep_rejected)
+    if result.stats["voxels_pruned"] == 0:
+        _check_fits(np.ptp(cloud.points, axis=0), gripper)
     return Plan(result=result, object_info=object_info, gripper=gripper, config=config,
                 sampling=sampling_info, seed=seed)
 
 
 def _check_fits(extents, gripper: Gripper) -> None:
-    """Refuse an object that is wider than the hand's opening in every direction."""
+    """Refuse an object with no opposing pair that is wider than the hand's opening every way."""
     if float(np.min(extents)) > gripper.max_opening:
         raise OpgraspError(f"the object is at least {np.min(extents) * 1000:.0f} mm thick in every direction, "
                            f"more than the hand's {gripper.max_opening * 1000:.0f} mm opening; "

@@ -1,8 +1,8 @@
 """Grasp candidate search (paper 5.2): rotate the hand about each kept voxel's normal, keep poses
 whose two pads both touch more than the threshold area, whose width fits, and whose hand clears.
 
-Pose of voxel a with opposing depth d: closing axis x = -n_a (from a's face into the object),
-centre = c_a + x d / 2 (midway between the two faces, laterally at a), approach axis
+Pose of voxel a with opposing voxel b: closing axis x = (n_b - n_a) / |n_b - n_a| (from a's
+face into the object, both faces' normals averaged), width d = (c_b - c_a) . x, centre = c_a + x d / 2 (midway between the two faces, laterally at a), approach axis
 z = cos(k step) e1 + sin(k step) e2 for k = 0 .. 2 pi / step - 1, y = z x x.
 e1 is the Hough frame's pole projected off x (the object's own axis), so the object frame's
 rotations carry the candidates with it.
@@ -79,8 +79,10 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     steps = max(int(round(2 * np.pi / config.rotation_step)), 1)
     angles = np.arange(steps) * (2 * np.pi / steps)
     m = len(idx)
-    x = -voxels.normals[idx]
-    widths = opposing.depth[idx]
+    # Closing axis from both faces' evidence: -n_a and n_b average the two voxels' normal noise.
+    x = voxels.normals[opposing.partner[idx]] - voxels.normals[idx]
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    widths = np.einsum("ij,ij->i", voxels.centers[opposing.partner[idx]] - voxels.centers[idx], x)
     centers = voxels.centers[idx] + x * (widths / 2)[:, None]
     e1, e2 = _approach_basis(x, frame[2], frame[0])
     tree = cKDTree(points) if tree is None else tree
