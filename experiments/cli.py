@@ -243,7 +243,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_paper)
+    for module in ("batch", "compare", "acronym", "camera_cli"):
+        _register(sub, module)
     return parser
+
+
+def _register(sub, module: str) -> None:
+    """Subcommands defined beside their experiment (`add_parser(sub)` in that module)."""
+    import importlib
+    try:
+        mod = importlib.import_module(f"opgrasp.experiments.{module}")
+    except ModuleNotFoundError as exc:
+        if exc.name == f"opgrasp.experiments.{module}":
+            return
+        raise
+    mod.add_parser(sub)
 
 
 def main(argv=None) -> int:
