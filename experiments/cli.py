@@ -186,8 +186,14 @@ def cmd_demo(args):
 
 
 def cmd_view(args):
+    from opgrasp.planner.grasps import read_grasp_file
+    from opgrasp.sim.results import gripper_from_dict, object_from_info
     from opgrasp.sim.viewer import view_trial
-    view_trial(args.grasps, index=args.index, protocol=args.protocol)
+    data, grasps = read_grasp_file(args.grasps)
+    if not 0 <= args.index < len(grasps):
+        raise OpgraspError(f"--index {args.index} is out of range: the file holds {len(grasps)} grasps")
+    view_trial(object_from_info(data["object"]), gripper_from_dict(data["gripper"]), grasps.poses[args.index],
+               protocol=args.protocol)
     return 0
 
 
