@@ -198,8 +198,17 @@ def cmd_view(args):
 
 
 def cmd_paper(args):
+    from tqdm import tqdm
+
     from opgrasp.experiments.paper import run_paper
-    run_paper(Path(args.output), quick=args.quick, workers=args.workers, seed=args.seed)
+    if args.workers < 1:
+        raise OpgraspError("--workers must be >= 1")
+    with tqdm(desc="paper experiments", unit="trial", file=sys.stderr) as bar:
+        report = run_paper(Path(args.output), quick=args.quick, workers=args.workers, seed=args.seed,
+                           progress=bar.update)
+    for line in report["findings"]:
+        print(line)
+    print(f"wrote {Path(args.output) / 'report.md'}")
     return 0
 
 
