@@ -27,6 +27,12 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     src.add_argument("--object", metavar="NAME", help="builtin object (box, cylinder, sphere, box-quadric, stacked-cylinders)")
     src.add_argument("--mesh", metavar="PATH", help="any mesh file trimesh reads, in metres (see --scale)")
     src.add_argument("--points", metavar="PATH", help="oriented points: .npy/.npz N x 6 or PLY with normals")
+    src.add_argument("--cloud", metavar="PATH", help="raw points without normals (PLY, ASCII PCD/xyz, .npy N x 3): normals are estimated")
+    p.add_argument("--viewpoint", type=float, nargs=3, metavar=("X", "Y", "Z"), help="sensor position for --cloud (m): normals face it")
+    p.add_argument("--normal-k", type=int, default=None, help="neighbours for normal estimation with --cloud (default 16; 64 for noisy clouds)")
+    p.add_argument("--support-plane", nargs="?", const="auto", metavar="NX,NY,NZ,D",
+                   help="the surface the object stands on (n . p >= d on the object's side, m); alone: the plane under the object's lowest point, normal +z")
+    p.add_argument("--approach-cone", nargs=2, metavar=("AXIS", "DEG"), help="accept only approaches within DEG of AXIS (x,y,z in the object frame), e.g. 0,0,-1 60")
     p.add_argument("--scale", type=float, help="multiply mesh coordinates by this (0.001 for millimetres)")
     p.add_argument("--seed", type=int, default=0, help="random seed for sampling and LMedS (default 0)")
     p.add_argument("--points-count", type=int, help="oriented points sampled from the surface (default: the paper's count for builtins, 8400)")
@@ -76,12 +82,55 @@ def _plan(args):
         sampling = SamplingConfig(points_count=count or SamplingConfig().points_count,
                                   normal_noise_sigma=args.normal_noise_deg / 2 * DEG,
                                   position_noise_sigma=args.position_noise_mm / 2 / 1000)
+    cloud = None
+    if args.cloud:
+        from opgrasp.planner.normals import estimate_normals, load_raw_cloud
+        cloud = estimate_normals(load_raw_cloud(args.cloud, scale=args.scale), k=args.normal_k, viewpoint=args.viewpoint)
     config = dataclasses.replace(PlannerConfig(), voxel_size=args.voxel_mm / 1000,
                                  rotation_step=args.rotation_step_deg * DEG,
-                                 min_contact_area_frac=args.min_contact_area)
-    return plan(args.object, mesh=args.mesh, points=args.points, scale=args.scale, gripper=args.gripper,
-                config=config, sampling=sampling, seed=args.seed, from_pose=_from_pose(args.from_pose),
-                keep_rejected=args.keep_rejected)
+                                 min_contact_area_frac=args.min_contact_area,
+                                 support_plane=None if args.support_plane == "auto" else _support_plane(args.support_plane),
+                                 approach_cone=_approach_cone(args.approach_cone))
+    job = plan(args.object, mesh=args.mesh, points=args.points, cloud=cloud, scale=args.scale, gripper=args.gripper,
+               config=config, sampling=sampling, seed=args.seed, from_pose=_from_pose(args.from_pose),
+               keep_rejected=args.keep_rejected, support_below=args.support_plane == "auto")
+    if args.cloud:
+        job.object_info.update(name=Path(args.cloud).stem, source=f"cloud:{args.cloud}")
+    return job
+
+
+def _numbers(text: str, count: int, flag: str) -> tuple:
+    try:
+        values = tuple(float(v) for v in text.replace(" ", ",").split(",") if v)
+    except ValueError:
+        values = ()
+    if len(values) != count:
+        raise OpgraspError(f"{flag} needs {count} comma-separated numbers, got '{text}'")
+    return values
+
+
+def _support_plane(text):
+    """(nx, ny, nz, d) with a unit normal."""
+    if text is None:
+        return None
+    n = np.array(_numbers(text, 4, "--support-plane"))
+    length = np.linalg.norm(n[:3])
+    if length == 0:
+        raise OpgraspError("--support-plane normal must not be zero")
+    return tuple(float(v) for v in n / length)
+
+
+def _approach_cone(values):
+    if values is None:
+        return None
+    axis = np.array(_numbers(values[0], 3, "--approach-cone AXIS"))
+    try:
+        deg = float(values[1])
+    except ValueError:
+        raise OpgraspError(f"--approach-cone DEG must be a number, got '{values[1]}'")
+    if np.linalg.norm(axis) == 0 or not 0 < deg <= 180:
+        raise OpgraspError("--approach-cone needs a non-zero axis and 0 < DEG <= 180")
+    return (*(axis / np.linalg.norm(axis)), deg * DEG)
 
 
 def print_plan_summary(job, out=None) -> None:

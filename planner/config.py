@@ -56,6 +56,12 @@ class PlannerConfig:
     min_contact_area_frac: float = 0.5  # of the pad's area, on both pads (paper: "large enough")
     contact_max_points_per_voxel: int = 12  # thins dense clouds for the contact search only (paper density: ~7)
     check_palm: bool = True             # reject poses whose palm or plates would hit the object
+    # support plane (nx, ny, nz, d), object frame: the object lies where n . p >= d (e.g. a table
+    # under it: (0, 0, 1, 0)); the hand must stay on that side on its way in. None: no support.
+    support_plane: tuple | None = None
+    support_margin: float = 0.002       # m, hand clearance above the support
+    # approach cone (ax, ay, az, half-angle rad): accept only approaches within it. None: any.
+    approach_cone: tuple | None = None
     # -- ranking (step 5)
     weight_area: float = 0.4
     weight_com: float = 0.3
@@ -69,6 +75,11 @@ class PlannerConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise OpgraspError(f"planner setting {name} must be > 0, got {getattr(self, name)}")
+        if self.support_plane is not None and (len(self.support_plane) != 4 or
+                                               not math.isclose(math.hypot(*self.support_plane[:3]), 1.0, rel_tol=1e-6)):
+            raise OpgraspError("support plane must be nx,ny,nz,d with a unit normal (e.g. 0,0,1,0)")
+        if self.approach_cone is not None and (len(self.approach_cone) != 4 or not 0 < self.approach_cone[3] <= math.pi):
+            raise OpgraspError("approach cone must be an axis and a half-angle in (0, 180] deg")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
 

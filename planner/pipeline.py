@@ -132,12 +132,13 @@ class Plan:
 def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCloud | None = None,
          scale: float | None = None, gripper: Gripper | str = "plate",
          config: PlannerConfig = PlannerConfig(), sampling=None, seed: int = 0,
-         from_pose=None, keep_rejected: bool = False) -> Plan:
+         from_pose=None, keep_rejected: bool = False, support_below: bool = False) -> Plan:
     """Plan plate grasps for a builtin object, a mesh file, a points file or an OrientedCloud.
 
     Exactly one of `object` (builtin name), `mesh` (path), `points` (path) or `cloud`.
     `sampling` (SamplingConfig) applies to objects and meshes; by default the paper's noise and
     the object's paper point count. `seed` drives the sampling and the LMedS subsets.
+    `support_below`: the object stands on the plane z = (lowest point) with normal +z (a table).
     """
     import dataclasses
 
@@ -167,6 +168,8 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
         object_info = {"name": str(points), "source": f"points:{points}", "frame": "object"}
     else:
         object_info = {"name": "cloud", "source": "cloud", "frame": "object"}
+    if support_below:
+        config = dataclasses.replace(config, support_plane=(0.0, 0.0, 1.0, float(cloud.points[:, 2].min())))
     result = plan_cloud(cloud, gripper, config, center_of_mass=com, from_pose=from_pose,
                         keep_rejected=keep_rejected)
     if result.stats["voxels_pruned"] == 0:

@@ -4,7 +4,7 @@ score = w_area * min pad area / pad area
       + w_com  * (1 - min(distance of the centre of mass from the closing axis / max opening, 1))
       + w_reach * reach, with weights summing to 1 (config), so scores lie in [0, 1].
 reach, without a current hand pose: (1 + z . preferred_approach) / 2 (approach from above by
-default, away from a table under the object). With `from_pose` (4x4, gripper -> object frame):
+default; against the support plane's normal when one is given, i.e. away from the table). With `from_pose` (4x4, gripper -> object frame):
 the mean of 1 - rotation angle / pi (a plate hand turned 180 deg about its approach axis is the
 same hand, so the smaller of the two angles) and exp(-translation / 0.2 m).
 """
@@ -26,7 +26,9 @@ def _rotation_angle(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
 
 def reach_term(poses: np.ndarray, config: PlannerConfig, from_pose: np.ndarray | None = None) -> np.ndarray:
     if from_pose is None:
-        pref = np.asarray(config.preferred_approach, dtype=float)
+        # Away from the support when there is one (approach against its normal), else the default.
+        pref = np.asarray(config.preferred_approach if config.support_plane is None
+                          else -np.asarray(config.support_plane[:3]), dtype=float)
         pref = pref / np.linalg.norm(pref)
         return (1 + poses[:, :3, 2] @ pref) / 2
     from_pose = np.asarray(from_pose, dtype=float)

@@ -10,7 +10,9 @@ rotations carry the candidates with it.
 Clearance (the paper leaves it out; physics needs it): the hand comes in along +z with the
 plates open at `max_opening`, so any part of the object in the palm's footprint behind the pads,
 or in the plates' slabs anywhere up to the pads' front edge, would be hit on the way in.
-The object is represented by the mean points of all occupied voxels.
+The object is represented by the mean points of all occupied voxels. With a support plane
+(`support_plane`, e.g. the table) the hand's palm and open plates must stay above it, and the hand
+may not come in from below it; `approach_cone` limits the approach direction.
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.opposing import Opposing
 from opgrasp.planner.voxels import VoxelGrid
 
-REASONS = ("", "area", "width", "palm", "finger")
+REASONS = ("", "area", "width", "palm", "finger", "support", "cone")
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,27 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -
     return np.where(palm, 3, np.where(plate, 4, 0))
 
 
+def hand_corners(poses: np.ndarray, gripper: Gripper) -> np.ndarray:
+    """(k, 16, 3) corners of the palm box and both open plates, object frame."""
+    half_open = gripper.max_opening / 2
+    outer = half_open + gripper.finger_thickness
+    w, l = gripper.finger_width / 2, gripper.finger_length / 2
+    palm_front = -(l + gripper.palm_clearance)
+    xs = np.array([-outer, outer])
+    local = np.array([[x, y, z] for x in xs for y in (-w, w) for z in (palm_front - gripper.palm_depth, palm_front)] +
+                     [[x, y, z] for x in xs for y in (-w, w) for z in (palm_front, l)])
+    return np.einsum("kij,cj->kci", poses[:, :3, :3], local) + poses[:, None, :3, 3]
+
+
+def support_violations(poses: np.ndarray, gripper: Gripper, plane, margin: float) -> np.ndarray:
+    """(k,) True where the hand would cross the support plane: a corner below it at the grasp, or
+    an approach from the support's side (the hand then sweeps through the support on its way in)."""
+    n, d = np.asarray(plane[:3], dtype=float), float(plane[3])
+    below = (hand_corners(poses, gripper) @ n < d + margin).any(axis=1)
+    from_below = poses[:, :3, 2] @ n > 1e-9
+    return below | from_below
+
+
 def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
                       gripper: Gripper, config: PlannerConfig = PlannerConfig(),
                       tree: cKDTree | None = None) -> Candidates:
@@ -100,7 +123,16 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     poses[..., :3, 3] = centers[:, None, :]
     poses[..., 3, 3] = 1.0
     poses = poses.reshape(-1, 4, 4)
-    if config.check_palm:                        # only poses that passed area and width
+    if config.approach_cone is not None:
+        axis = np.asarray(config.approach_cone[:3], dtype=float)
+        axis /= np.linalg.norm(axis)
+        outside = poses[:, :3, 2] @ axis < np.cos(config.approach_cone[3])
+        reason = np.where((reason == 0) & outside, 6, reason)
+    if config.support_plane is not None:
+        test = np.flatnonzero(reason == 0)
+        hit = support_violations(poses[test], gripper, config.support_plane, config.support_margin)
+        reason[test[hit]] = 5
+    if config.check_palm:                        # only poses that passed the cheaper tests
         test = np.flatnonzero(reason == 0)
         reason[test] = hand_clearance(poses[test], voxels.occupied_centers, gripper)
     return Candidates(poses=poses, widths=np.repeat(widths, steps),
