@@ -1,0 +1,491 @@
+"""Batches of objects (issue 6): plan and simulate every object, one results file each, resumable.
+
+`run_batch(objects, out_dir, ...)` plans every object (the paper planner or the antipodal
+baseline), simulates its grasps in MuJoCo and writes, per object, `NAME.grasps.json` and then
+`NAME.results.json`, both atomically. The results file is the completion mark: it carries the
+batch settings and the object's summary row, so a rerun after a kill reads finished objects back
+(when their settings match and both files are intact) and computes only the rest.
+
+Per object the work is one pure function, `compute_object`, that returns the two files' contents
+and the row; the driver alone writes files. The same function runs in-process (one worker), in a
+`spawn` process pool (default, over objects) or as a Ray task (`use_ray`), so a Ray cluster needs
+no shared file system: objects travel to the workers as `ObjectModel`s, results travel back.
+
+Which grasps are simulated: the first `top` (all when None) and, when `sample` is given, a seeded
+uniform sample of `sample` of the remaining ones. `success_all` is then the stratified estimate of
+the share of *all* the planner's grasps that lift (exact when every grasp was simulated).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+import numpy as np
+
+from opgrasp.errors import OpgraspError
+
+PLANNERS = ("paper", "antipodal")
+SUMMARY_FORMAT = "opgrasp.batch/1"
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
+TOP_K = 10                   # the "top-10" column: success of the first 10 grasps
+RAY_EXTRA = "pip install -e .[ray]"
+
+
+# ----------------------------------------------------------------------------------- objects
+def resolve_objects(spec: str, *, scale: float | None = None) -> list[tuple[str, str]]:
+    """Object references of a batch: (name, ref) with ref `builtin:NAME`, `everyday:NAME` or a mesh path.
+
+    spec : `everyday`, `builtin`, `everyday:NAME,NAME`, `builtin:NAME,...`, or a folder of meshes
+    (STL, OBJ, PLY, OFF, GLB, sorted by file name; `scale` applies to them).
+    """
+    from opgrasp.planner.everyday import everyday_names
+    from opgrasp.planner.objects import builtin_names
+
+    sets = {"everyday": everyday_names, "builtin": builtin_names}
+    head, _, names = str(spec).partition(":")
+    if head in sets and (names or ":" not in str(spec)):
+        known = sets[head]()
+        chosen = [n.strip() for n in names.split(",") if n.strip()] if names else known
+        unknown = [n for n in chosen if n not in known]
+        if unknown:
+            raise OpgraspError(f"unknown {head} object(s) {', '.join(unknown)}; the set has: {', '.join(known)}")
+        return [(n, f"{head}:{n}") for n in dict.fromkeys(chosen)]
+    path = Path(spec)
+    if not path.is_dir():
+        raise OpgraspError(f"'{spec}' is neither a folder of meshes nor a set; give a folder, 'everyday', "
+                           "'builtin', or 'everyday:NAME,NAME'")
+    files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    if not files:
+        raise OpgraspError(f"folder {path} holds no mesh files ({', '.join(MESH_SUFFIXES)}); "
+                           "point the batch at a folder of meshes")
+    stems = [p.stem for p in files]
+    dupes = sorted({s for s in stems if stems.count(s) > 1})
+    if dupes:
+        raise OpgraspError(f"meshes {', '.join(dupes)} exist in several formats in {path}; keep one file per "
+                           "object (results are named after the file's stem)")
+    ref = (lambda p: f"{p}@{scale}") if scale is not None else str
+    return [(p.stem, ref(p)) for p in files]
+
+
+def load_ref(ref: str):
+    """The ObjectModel of a reference from `resolve_objects`."""
+    from opgrasp.planner.everyday import load_everyday
+    from opgrasp.planner.objects import load_builtin, load_mesh
+
+    if ref.startswith("builtin:"):
+        return load_builtin(ref.split(":", 1)[1])
+    if ref.startswith("everyday:"):
+        return load_everyday(ref.split(":", 1)[1])
+    path, _, scale = ref.rpartition("@") if "@" in ref else (ref, "", "")
+    return load_mesh(path, scale=float(scale) if scale else None)
+
+
+# ------------------------------------------------------------------------------- settings
+def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int | None = None,
+                   sample: int | None = None, seed: int = 0, gripper: str = "plate") -> dict:
+    """Everything that decides an object's files; stored in each results file and compared on resume."""
+    from opgrasp.planner.config import PlannerConfig, SamplingConfig, config_to_dict
+    from opgrasp.sim.config import PROTOCOLS
+
+    if planner not in PLANNERS:
+        raise OpgraspError(f"planner '{planner}' unknown; use one of {', '.join(PLANNERS)}")
+    if protocol not in PROTOCOLS:
+        raise OpgraspError(f"protocol '{protocol}' unknown; use one of {', '.join(PROTOCOLS)}")
+    if top is not None and (int(top) != top or top < 1):
+        raise OpgraspError(f"--top must be an integer >= 1, got {top}")
+    if sample is not None and (int(sample) != sample or sample < 0):
+        raise OpgraspError(f"--sample must be an integer >= 0, got {sample}")
+    if planner == "paper":
+        config = config_to_dict(dataclasses.replace(PlannerConfig(), seed=int(seed)))
+    else:
+        config = config_to_dict(_antipodal_config(protocol))
+    return {"planner": planner, "protocol": protocol, "top": top, "sample": sample, "seed": int(seed),
+            "gripper": gripper, "sampling": config_to_dict(SamplingConfig()), "planner_config": config}
+
+
+def _antipodal_config(protocol: str):
+    from opgrasp.planner.antipodal import AntipodalConfig
+    # Objects rest on z = 0 (the table); the baseline knows the table as GPD does.
+    return AntipodalConfig(table_z=0.0 if protocol == "table" else None)
+
+
+# ------------------------------------------------------------------------- one object
+def compute_object(name: str, obj, settings: dict) -> dict:
+    """Plan and simulate one object; returns {"grasps": file dict, "results": file dict, "row": row}.
+
+    Pure: reads no batch file and writes none. An OpgraspError of the object (too big for the
+    hand, degenerate mesh) becomes a row with no grasps and its message under `error`.
+    """
+    from opgrasp.planner.antipodal import plan_antipodal
+    from opgrasp.planner.cloud import sample_cloud
+    from opgrasp.planner.config import PlannerConfig, SamplingConfig, config_to_dict
+    from opgrasp.planner.grasps import GRASPS_FORMAT, GraspSet, grasps_to_list
+    from opgrasp.planner.gripper import load_gripper
+    from opgrasp.planner.pipeline import Plan, _check_fits, plan_cloud
+    from opgrasp.sim import physics_dict, resolve, simulate
+    from opgrasp.sim.results import RESULTS_FORMAT, summarize
+
+    gripper = load_gripper(settings["gripper"])
+    seed = settings["seed"]
+    sampling = SamplingConfig(**settings["sampling"])
+    if obj.points_count:   # a builtin's paper point count, as `opgrasp plan --object` samples it
+        sampling = dataclasses.replace(sampling, points_count=obj.points_count)
+    if settings["planner"] == "paper":
+        config = dataclasses.replace(PlannerConfig(), seed=seed)
+    else:
+        config = _antipodal_config(settings["protocol"])
+    error = None
+    stats: dict = {}
+    t0 = time.perf_counter()
+    try:
+        cloud = sample_cloud(obj.mesh, sampling, seed=seed)
+        t0 = time.perf_counter()
+        if settings["planner"] == "paper":
+            result = plan_cloud(cloud, gripper, config, center_of_mass=obj.center_of_mass)
+            if result.stats["voxels_pruned"] == 0:
+                _check_fits(np.ptp(cloud.points, axis=0), gripper)
+            grasps, stats = result.grasps, result.stats
+        else:
+            grasps = plan_antipodal(cloud, gripper, config=config, seed=seed)
+            stats = {"points": len(cloud), "candidates": len(grasps)}
+    except OpgraspError as exc:
+        grasps, error = GraspSet.empty(), str(exc)
+        stats = {"candidates": 0}
+    plan_seconds = time.perf_counter() - t0
+    stats = {**stats, "seconds": {**stats.get("seconds", {}), "total": round(plan_seconds, 6)}}
+    planner_info = {"name": settings["planner"], "seed": seed, **config_to_dict(config),
+                    "sampling": config_to_dict(sampling)}
+    grasp_file = {"format": GRASPS_FORMAT, "units": "m", "object": obj.to_dict(), "gripper": gripper.to_dict(),
+                  "planner": planner_info, "grasps": grasps_to_list(grasps), "stats": stats}
+    if error:
+        grasp_file["error"] = error
+
+    index = simulated_indices(len(grasps), settings["top"], settings["sample"], seed)
+    physics = resolve(None, gripper)
+    t1 = time.perf_counter()
+    trials = simulate(grasps.subset(index), obj, gripper, physics, protocol=settings["protocol"]) if len(index) else []
+    sim_seconds = time.perf_counter() - t1
+    trials = [{**t, "index": int(i)} for t, i in zip(trials, index)]
+    row = summary_row(name, obj.source, trials, len(grasps), settings["top"], plan_seconds, sim_seconds, error)
+    density = physics.density if physics.density is not None else obj.density
+    results = {"format": RESULTS_FORMAT, "grasps_file": f"{name}.grasps.json", "protocol": settings["protocol"],
+               "top": settings["top"], "object": {**obj.to_dict(), "density": density,
+                                                  "mass": float(obj.mesh.volume * density)},
+               "gripper": gripper.to_dict(), "physics": physics_dict(physics), "trials": trials,
+               **summarize(trials),
+               "timing": {"wall_seconds": round(sim_seconds, 3), "workers": 1,
+                          "trials_per_second": round(len(trials) / sim_seconds, 2) if sim_seconds > 0 else None},
+               "batch": {"settings": settings, "row": row}}
+    return {"grasps": grasp_file, "results": results, "row": row}
+
+
+def simulated_indices(n: int, top: int | None, sample: int | None, seed: int) -> np.ndarray:
+    """Grasp-file positions to simulate: the first `top` (all if None) plus a seeded sample of the rest."""
+    head = np.arange(n if top is None else min(top, n))
+    if not sample or len(head) == n:
+        return head
+    rest = np.arange(len(head), n)
+    rng = np.random.default_rng(seed)
+    return np.concatenate([head, np.sort(rng.choice(rest, size=min(sample, len(rest)), replace=False))])
+
+
+def summary_row(name: str, source: str, trials: list[dict], n_grasps: int, top: int | None,
+                plan_seconds: float, sim_seconds: float, error: str | None = None) -> dict:
+    """One object's line of the summary table; rates in [0, 1], None where nothing was simulated."""
+    idx = np.array([t["index"] for t in trials], dtype=int)
+    ok = np.array([t["success"] for t in trials], dtype=bool)
+    n_head = n_grasps if top is None else min(top, n_grasps)
+    head, tail = idx < n_head, idx >= n_head
+    first = ok[idx < TOP_K]
+    if n_grasps == 0:
+        success_all = None
+    elif tail.any():   # stratified: the simulated head exactly, the sample for the rest
+        success_all = (ok[head].sum() + ok[tail].mean() * (n_grasps - n_head)) / n_grasps
+    elif n_head == n_grasps and head.any():
+        success_all = ok[head].mean()
+    else:              # only the best `top` were simulated: nothing is known of the rest
+        success_all = None
+    outcomes: dict = {}
+    for t in trials:
+        outcomes[t["outcome"]] = outcomes.get(t["outcome"], 0) + 1
+    row = {"name": name, "source": source, "candidates": int(n_grasps), "simulated": len(trials),
+           "top1": bool(ok[0]) if len(ok) and idx[0] == 0 else (False if n_grasps == 0 else None),
+           "top10": float(first.mean()) if len(first) else None, "top10_n": int(len(first)),
+           "success_simulated": float(ok.mean()) if len(ok) else None,
+           "success_all": None if success_all is None else float(success_all),
+           "outcomes": outcomes, "plan_seconds": round(plan_seconds, 4), "sim_seconds": round(sim_seconds, 4)}
+    if error:
+        row["error"] = error
+    return row
+
+
+# ------------------------------------------------------------------------------- resume
+def finished_row(out_dir: Path, name: str, settings: dict) -> dict | None:
+    """The stored row of an object finished under the same settings, or None (missing, broken, stale)."""
+    res_path, grasp_path = out_dir / f"{name}.results.json", out_dir / f"{name}.grasps.json"
+    if not (res_path.is_file() and grasp_path.is_file()):
+        return None
+    try:
+        results = json.loads(res_path.read_text())
+        grasps = json.loads(grasp_path.read_text())
+        batch = results["batch"]
+        row = batch["row"]
+        same = batch["settings"] == json.loads(json.dumps(settings))
+        intact = (results["format"] == "opgrasp.results/1" and grasps["format"] == "opgrasp.grasps/1"
+                  and len(grasps["grasps"]) == row["candidates"] and len(results["trials"]) == row["simulated"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return {**row, "resumed": True} if same and intact else None
+
+
+def _write(out_dir: Path, name: str, done: dict) -> None:
+    from opgrasp.planner.grasps import write_json_atomic
+    write_json_atomic(out_dir / f"{name}.grasps.json", done["grasps"])
+    write_json_atomic(out_dir / f"{name}.results.json", done["results"])   # last: the completion mark
+
+
+# ------------------------------------------------------------------------------- executors
+def _local(jobs, workers: int):
+    """Yield (name, computed) as objects finish: in-process for one worker, else a spawn pool."""
+    if workers == 1:
+        for name, obj, settings in jobs:
+            yield name, compute_object(name, obj, settings)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    try:
+        pending = {}
+        jobs = iter(jobs)
+        for job in jobs:     # keep at most 2 per worker queued: objects load lazily, the driver stays small
+            pending[pool.submit(compute_object, *job)] = job[0]
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                name = pending.pop(fut)
+                yield name, fut.result()
+                nxt = next(jobs, None)
+                if nxt is not None:
+                    pending[pool.submit(compute_object, *nxt)] = nxt[0]
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _ray(jobs, workers: int, address):
+    """Yield (name, computed) from Ray tasks running the same `compute_object`."""
+    try:
+        import ray
+    except ImportError:
+        raise OpgraspError(f"--ray needs Ray, an optional extra of opgrasp; install it with '{RAY_EXTRA}' "
+                           "(or run without --ray for a local process pool)") from None
+    started = not ray.is_initialized()
+    if started:
+        if address in (None, True, "", "local"):
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1)(compute_object)
+        pending = {task.remote(*job): job[0] for job in jobs}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            yield pending.pop(done[0]), ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# ------------------------------------------------------------------------------- the batch
+def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "table", top: int | None = None,
+              workers: int = 1, seed: int = 0, sample: int | None = None, use_ray=None,
+              progress=None) -> dict:
+    """Plan and simulate every object, one results file each; returns the summary (also written).
+
+    objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
+        references (`builtin:NAME`, `everyday:NAME`, mesh paths) or (name, ref) pairs
+    out_dir : created if missing; holds NAME.grasps.json, NAME.results.json, summary.json, summary.md
+    top : simulate the K best grasps of each object (None: all); sample: plus this many of the rest
+    workers : objects planned and simulated at once (processes, or Ray CPUs for a local Ray)
+    use_ray : None/False for the process pool; True or "local" for a local Ray; else a Ray address
+    progress : progress(row) once per object as it finishes; rows resumed from an earlier run come
+        first, with row["resumed"] True
+    """
+    if int(workers) != workers or workers < 1:
+        raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
+    settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed)
+    if isinstance(objects, (str, Path)):
+        refs = resolve_objects(str(objects))
+    else:
+        refs = [(r[0], r[1]) if isinstance(r, (tuple, list)) else (_ref_name(r), str(r)) for r in objects]
+    names = [n for n, _ in refs]
+    if len(set(names)) != len(names):
+        raise OpgraspError("two objects of the batch share a name; results are named after objects, rename one")
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OpgraspError(f"cannot create output folder {out_dir} ({exc}); choose another -o") from None
+
+    t0 = time.perf_counter()
+    rows: dict = {}
+    todo = []
+    for name, ref in refs:
+        row = finished_row(out_dir, name, settings)
+        if row is None:
+            todo.append((name, ref))
+        else:
+            rows[name] = row
+            if progress:
+                progress(row)
+    jobs = ((name, load_ref(ref), settings) for name, ref in todo)
+    stream = _ray(jobs, int(workers), use_ray) if use_ray not in (None, False) else _local(jobs, int(workers))
+    for name, done in stream:
+        _write(out_dir, name, done)
+        rows[name] = {**done["row"], "resumed": False}
+        if progress:
+            progress(rows[name])
+    summary = summarize_batch([rows[n] for n in names], settings)
+    summary["wall_seconds"] = round(time.perf_counter() - t0, 3)
+    summary["computed"] = len(todo)
+    summary["executor"] = ("ray" if use_ray not in (None, False) else "process pool" if workers > 1 else "in-process")
+    summary["workers"] = int(workers)
+    write_summary(out_dir, summary)
+    return summary
+
+
+def _ref_name(ref) -> str:
+    ref = str(ref)
+    if ref.startswith(("builtin:", "everyday:")):
+        return ref.split(":", 1)[1]
+    return Path(ref.split("@")[0]).stem
+
+
+def _mean(values):
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def summarize_batch(rows: list[dict], settings: dict) -> dict:
+    """Per-object rows and the overall row.
+
+    Overall: top1 = share of objects whose best grasp lifted (an object without grasps counts as a
+    failure); top10 and success_all = means over objects with grasps; success_all_pooled = share
+    of all grasps of all objects that lift (estimated where sampled).
+    """
+    with_grasps = [r for r in rows if r["candidates"] > 0]
+    pooled_n = sum(r["candidates"] for r in with_grasps if r["success_all"] is not None)
+    pooled = (sum(r["success_all"] * r["candidates"] for r in with_grasps if r["success_all"] is not None)
+              / pooled_n) if pooled_n else None
+    overall = {"objects": len(rows), "objects_with_grasps": len(with_grasps),
+               "top1": _mean([bool(r["top1"]) for r in rows if r["top1"] is not None]),
+               "top10": _mean([r["top10"] for r in with_grasps]),
+               "success_all": _mean([r["success_all"] for r in with_grasps]),
+               "success_all_pooled": pooled,
+               "candidates": int(sum(r["candidates"] for r in rows)),
+               "simulated": int(sum(r["simulated"] for r in rows)),
+               "plan_seconds": round(sum(r["plan_seconds"] for r in rows), 3),
+               "sim_seconds": round(sum(r["sim_seconds"] for r in rows), 3)}
+    return {"format": SUMMARY_FORMAT, "settings": settings, "objects": rows, "overall": overall}
+
+
+def _pct(v) -> str:
+    return "–" if v is None else f"{100 * v:.0f} %"
+
+
+def _yes(v) -> str:
+    return "–" if v is None else ("yes" if v else "no")
+
+
+def summary_table(summary: dict) -> str:
+    """The summary as a Markdown table (per object, then the overall row)."""
+    s = summary["settings"]
+    lines = ["| object | candidates | simulated | top-1 | top-10 | all simulated | all grasps | plan s | sim s |",
+             "| --- | ---: | ---: | :---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in summary["objects"]:
+        name = r["name"] + (" (error)" if r.get("error") else "")
+        top10 = _pct(r["top10"]) + (f" (of {r['top10_n']})" if 0 < r["top10_n"] < min(TOP_K, r["candidates"]) else "")
+        lines.append(f"| {name} | {r['candidates']} | {r['simulated']} | {_yes(r['top1'])} | {top10} | "
+                     f"{_pct(r['success_simulated'])} | {_pct(r['success_all'])} | {r['plan_seconds']:.2f} | "
+                     f"{r['sim_seconds']:.2f} |")
+    o = summary["overall"]
+    lines.append(f"| **overall** ({o['objects_with_grasps']}/{o['objects']} with grasps) | {o['candidates']} | "
+                 f"{o['simulated']} | {_pct(o['top1'])} | {_pct(o['top10'])} | – | {_pct(o['success_all'])} "
+                 f"(pooled {_pct(o['success_all_pooled'])}) | {o['plan_seconds']:.1f} | {o['sim_seconds']:.1f} |")
+    sampled = "all grasps" if s["top"] is None else f"the best {s['top']}" + (
+        f" plus a seeded sample of {s['sample']} of the rest" if s["sample"] else "")
+    note = (f"Planner `{s['planner']}`, protocol `{s['protocol']}`, seed {s['seed']}; simulated: {sampled} per object. "
+            "top-1: the best grasp lifted (an object without grasps counts as a failure); top-10: share of the "
+            "first 10 grasps that lifted; all grasps: share of all the planner's grasps that lift (estimated "
+            "from the sample where one was drawn); overall rates are means over objects with grasps, except "
+            "top-1 (over all objects) and pooled (over all grasps).")
+    return "\n".join(lines) + "\n\n" + note + "\n"
+
+
+def write_summary(out_dir: Path, summary: dict) -> None:
+    from opgrasp.planner.grasps import write_json_atomic
+    from opgrasp.experiments.machine import machine_info
+    write_json_atomic(out_dir / "summary.json", {**summary, "machine": machine_info()})
+    text = f"# Batch summary: {summary['settings']['planner']} planner\n\n" + summary_table(summary)
+    tmp = out_dir / ".summary.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(out_dir / "summary.md")
+
+
+# ------------------------------------------------------------------------------- command line
+class BatchBar:
+    """tqdm bar over objects for `progress(row)`; resumed objects count as done without skewing the rate."""
+
+    def __init__(self, total: int, desc: str):
+        import sys
+        from tqdm import tqdm
+        # smoothing=0: the rate is (objects computed) / (time), objects differ too much for a moving average
+        self.bar = tqdm(total=total, desc=desc, unit="obj", smoothing=0, file=sys.stderr, dynamic_ncols=True)
+
+    def __call__(self, row: dict) -> None:
+        if row.get("resumed"):
+            self.bar.initial += 1   # counted as done, not in the rate
+        self.bar.set_postfix_str(row["name"], refresh=False)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("batch", help="plan and simulate every object of a folder or set; resumable")
+    p.add_argument("objects", metavar="DIR_OR_SET",
+                   help="a folder of meshes, 'everyday', 'builtin', or 'everyday:NAME,NAME'")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="results folder (created; reruns resume)")
+    p.add_argument("--planner", choices=PLANNERS, default="paper", help="paper (default) or the antipodal baseline")
+    p.add_argument("--protocol", choices=("table", "float"), default="table",
+                   help="table: pick-up (paper); float: stability alone")
+    p.add_argument("--top", type=int, default=10, help="simulate the K best grasps of each object (default 10)")
+    p.add_argument("--all", action="store_true", help="simulate every grasp (overrides --top)")
+    p.add_argument("--sample", type=int, help="also simulate a seeded random sample of N of the other grasps")
+    p.add_argument("--workers", type=int, default=1, help="objects at once: processes, or local Ray CPUs (default 1)")
+    p.add_argument("--ray", nargs="?", const=True, default=None, metavar="ADDRESS",
+                   help=f"run on Ray (needs '{RAY_EXTRA}'): a cluster's ADDRESS, or a local Ray when none")
+    p.add_argument("--scale", type=float, help="multiply the folder's mesh coordinates by this (0.001 for mm)")
+    p.add_argument("--seed", type=int, default=0, help="random seed for sampling, planning and grasp samples")
+    p.set_defaults(func=cmd_batch)
+
+
+def cmd_batch(args) -> int:
+    refs = resolve_objects(args.objects, scale=args.scale)
+    bar = BatchBar(len(refs), f"batch ({args.planner})")
+    try:
+        summary = run_batch(refs, args.output, planner=args.planner, protocol=args.protocol,
+                            top=None if args.all else args.top, workers=args.workers, seed=args.seed,
+                            sample=args.sample, use_ray=args.ray, progress=bar)
+    finally:
+        bar.close()
+    print(summary_table(summary))
+    resumed = len(refs) - summary["computed"]
+    print(f"{summary['computed']} object(s) computed, {resumed} resumed, in {summary['wall_seconds']:.1f} s; "
+          f"wrote {Path(args.output) / 'summary.json'} and summary.md")
+    return 0

@@ -1,0 +1,173 @@
+"""Batches: one results file per object, a summary, and resuming without recomputing finished objects."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from opgrasp.errors import OpgraspError
+from opgrasp.experiments.batch import (resolve_objects, run_batch, simulated_indices, summary_row)
+from opgrasp.experiments.cli import main
+from opgrasp.planner.grasps import read_grasp_file
+from opgrasp.sim import simulate_file
+
+OBJECTS = ["builtin:box", "builtin:cylinder"]
+SKIP_TIMES = ("plan_seconds", "sim_seconds", "resumed")
+
+
+def _rows(summary):
+    return {r["name"]: {k: v for k, v in r.items() if k not in SKIP_TIMES} for r in summary["objects"]}
+
+
+@pytest.fixture(scope="module")
+def first(tmp_path_factory):
+    out = tmp_path_factory.mktemp("batch")
+    seen = []
+    summary = run_batch(OBJECTS, out, top=4, seed=0, progress=seen.append)
+    return out, summary, seen
+
+
+def test_batch_writes_grasps_results_and_summary_for_every_object(first):
+    out, summary, seen = first
+    assert [r["name"] for r in seen] == ["box", "cylinder"] and not any(r["resumed"] for r in seen)
+    for name in ("box", "cylinder"):
+        data, grasps = read_grasp_file(out / f"{name}.grasps.json")
+        assert data["planner"]["name"] == "paper" and len(grasps) > 10
+        results = json.loads((out / f"{name}.results.json").read_text())
+        assert results["format"] == "opgrasp.results/1" and results["protocol"] == "table"
+        assert [t["index"] for t in results["trials"]] == [0, 1, 2, 3]
+        row = results["batch"]["row"]
+        assert row["candidates"] == len(grasps) and row["simulated"] == 4
+        assert row["top1"] == results["trials"][0]["success"]
+        assert row["top10_n"] == 4 and row["success_all"] is None   # only the best 4 were run
+    stored = json.loads((out / "summary.json").read_text())
+    assert stored["format"] == "opgrasp.batch/1" and "machine" in stored
+    assert [r["name"] for r in stored["objects"]] == ["box", "cylinder"]
+    assert stored["overall"]["objects"] == 2 and stored["overall"]["simulated"] == 8
+    table = (out / "summary.md").read_text()
+    assert "| box |" in table and "| cylinder |" in table and "**overall**" in table
+
+
+def test_batch_trials_match_simulating_the_written_grasp_file(first):
+    out, _, _ = first
+    again = simulate_file(out / "box.grasps.json", top=4)
+    stored = json.loads((out / "box.results.json").read_text())
+    assert [t["outcome"] for t in again["trials"]] == [t["outcome"] for t in stored["trials"]]
+
+
+def test_rerun_resumes_everything_and_deleting_one_result_recomputes_only_it(first, tmp_path):
+    out, summary, _ = first
+    mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("*.json") if p.name != "summary.json"}
+    seen = []
+    again = run_batch(OBJECTS, out, top=4, seed=0, progress=seen.append)
+    assert again["computed"] == 0 and all(r["resumed"] for r in seen)
+    assert _rows(again) == _rows(summary)
+    (out / "cylinder.results.json").unlink()
+    seen = []
+    again = run_batch(OBJECTS, out, top=4, seed=0, progress=seen.append)
+    assert again["computed"] == 1
+    assert [(r["name"], r["resumed"]) for r in seen] == [("box", True), ("cylinder", False)]
+    for name in ("box.grasps.json", "box.results.json"):
+        assert (out / name).stat().st_mtime_ns == mtimes[name]
+    assert _rows(again) == _rows(summary)    # same seed, same grasps and outcomes
+
+
+def test_broken_or_stale_results_are_recomputed(first):
+    out, _, _ = first
+    path = out / "box.results.json"
+    path.write_text(path.read_text()[:200])          # a half-written file (not from us: we write atomically)
+    again = run_batch(OBJECTS, out, top=4, seed=0)
+    assert again["computed"] == 1 and json.loads(path.read_text())["batch"]["row"]["name"] == "box"
+    again = run_batch(OBJECTS, out, top=3, seed=0)   # other settings: nothing is reused
+    assert again["computed"] == 2 and again["overall"]["simulated"] == 6
+
+
+def test_killed_batch_resumes_where_it_stopped(tmp_path, capsys):
+    out = tmp_path / "killed"
+    argv = ["batch", "builtin:box,cylinder,stacked-cylinders", "-o", str(out), "--top", "4"]
+    proc = subprocess.Popen([sys.executable, "-m", "opgrasp.experiments.cli", *argv],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "box.results.json").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, "batch ended before its first object"
+            time.sleep(0.005)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    finished = sorted(p.name for p in out.glob("*.results.json"))
+    assert "box.results.json" in finished and len(finished) < 3, "killed too late to test resuming"
+    assert not (out / "summary.json").exists()
+    box_mtime = (out / "box.results.json").stat().st_mtime_ns
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert f"{3 - len(finished)} object(s) computed, {len(finished)} resumed" in printed
+    assert (out / "box.results.json").stat().st_mtime_ns == box_mtime
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in summary["objects"]] == ["box", "cylinder", "stacked-cylinders"]
+    assert all(len(json.loads((out / f"{n}.results.json").read_text())["trials"]) == 4
+               for n in ("box", "cylinder", "stacked-cylinders"))
+
+
+def test_folder_of_meshes_with_the_antipodal_planner(tmp_path):
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=(0.06, 0.08, 0.10)).apply_translation((0, 0, 0.05)).export(meshes / "carton.stl")
+    (meshes / "notes.txt").write_text("not a mesh")
+    assert resolve_objects(str(meshes)) == [("carton", str(meshes / "carton.stl"))]
+    summary = run_batch(str(meshes), tmp_path / "out", planner="antipodal", top=2, seed=1)
+    row = summary["objects"][0]
+    assert row["name"] == "carton" and row["candidates"] > 0 and row["simulated"] == 2
+    data, grasps = read_grasp_file(tmp_path / "out" / "carton.grasps.json")
+    assert data["planner"]["name"] == "antipodal" and data["planner"]["table_z"] == 0.0
+    # 6 and 8 cm pairs of faces fit the 10 cm hand; the 10 cm pair does not (2.5 mm noise).
+    near = np.abs(grasps.widths[:, None] - np.array([0.06, 0.08])[None]).min(axis=1)
+    assert np.all(near < 0.015) and np.all(grasps.widths < 0.095)
+
+
+def test_all_grasps_rate_is_stratified_over_top_and_sample():
+    # 100 grasps: the best 10 all lift; of a sample of 10 of the other 90, 5 lift -> 10 + 0.5 x 90 of 100.
+    idx = np.concatenate([np.arange(10), np.arange(20, 30)])
+    trials = [{"index": int(i), "success": bool(i < 10 or i % 2), "outcome": "lifted" if (i < 10 or i % 2) else "dropped"}
+              for i in idx]
+    row = summary_row("x", "builtin:x", trials, 100, 10, 0.0, 0.0)
+    assert row["success_all"] == pytest.approx(0.55)
+    assert row["success_simulated"] == pytest.approx(0.75) and row["top1"] is True and row["top10"] == 1.0
+    assert summary_row("x", "x", [], 0, 10, 0.0, 0.0)["top1"] is False     # no grasp: the object failed
+
+
+def test_simulated_indices_are_the_head_plus_a_seeded_sorted_sample():
+    a = simulated_indices(50, 5, 10, seed=3)
+    assert list(a[:5]) == [0, 1, 2, 3, 4] and len(set(a)) == 15 and (np.diff(a[5:]) > 0).all() and a[5] >= 5
+    np.testing.assert_array_equal(a, simulated_indices(50, 5, 10, seed=3))
+    assert list(simulated_indices(3, 5, 10, seed=0)) == [0, 1, 2]
+    assert len(simulated_indices(50, None, None, seed=0)) == 50
+
+
+def test_bad_inputs_raise_one_clear_error(tmp_path, monkeypatch):
+    with pytest.raises(OpgraspError, match="neither a folder of meshes nor a set"):
+        resolve_objects(str(tmp_path / "missing"))
+    with pytest.raises(OpgraspError, match="holds no mesh files"):
+        resolve_objects(str(tmp_path))
+    with pytest.raises(OpgraspError, match="unknown builtin object"):
+        resolve_objects("builtin:box,teapot")
+    with pytest.raises(OpgraspError, match="planner 'gpd' unknown"):
+        run_batch(OBJECTS, tmp_path, planner="gpd")
+    with pytest.raises(OpgraspError, match="--workers"):
+        run_batch(OBJECTS, tmp_path, workers=0)
+    monkeypatch.setitem(sys.modules, "ray", None)             # as if Ray were not installed
+    with pytest.raises(OpgraspError, match=r"pip install -e \.\[ray\]"):
+        run_batch(["builtin:box"], tmp_path / "r", top=1, use_ray=True)
+
+
+def test_ray_runs_the_same_per_object_function(first, tmp_path):
+    pytest.importorskip("ray")
+    _, local, _ = first
+    summary = run_batch(OBJECTS, tmp_path, top=4, seed=0, workers=2, use_ray=True)
+    assert summary["executor"] == "ray" and summary["computed"] == 2
+    assert _rows(summary) == _rows(local)
