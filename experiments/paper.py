@@ -174,6 +174,16 @@ def run_paper(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
             trials[name, protocol] = simulate(grasps, obj, jobs[name, True].gripper, protocol=protocol,
                                               workers=workers, progress=progress)
 
+    # 2b. reach (issue 6): the same plans with the table as a support plane, table protocol
+    reach = {}
+    for name in EXPERIMENTS:
+        job = plan(name, seed=seed, support_below=True)
+        k = len(job.grasps) if top_candidates is None else min(top_candidates, len(job.grasps))
+        t = simulate(job.grasps.subset(np.arange(k)), load_builtin(name), job.gripper, protocol="table",
+                     workers=workers, progress=progress) if k else []
+        reach[name] = {"candidates": job.stats["candidates"], "rejected_support": job.stats["rejected"]["support"],
+                       **_success_summary(t), "top1_success": bool(t[0]["success"]) if t else None}
+
     # 3. assemble
     gripper = jobs["box", True].gripper
     threshold = jobs["box", True].config.min_contact_area_frac
@@ -217,6 +227,13 @@ def run_paper(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
              "by_object": {o: _criterion_stats([r for r in rows if r["object"] == o], threshold)
                            for o in EXPERIMENTS + CONTROLS}}
         report["criterion"][protocol] = c
+    for name in EXPERIMENTS:
+        lift = report["experiments"][name]["lift"].get("table", {})
+        report["experiments"][name]["reach"] = {
+            "without_support": {"collision_share": lift.get("outcomes", {}).get("collision", 0) / lift["n"] if lift.get("n") else None,
+                                "success_rate": lift.get("success_rate"), "n": lift.get("n")},
+            "with_support": {**reach[name], "collision_share": reach[name]["outcomes"].get("collision", 0) / reach[name]["n"]
+                             if reach[name]["n"] else None}}
     report["findings"] = _findings(report, study_rows, threshold)
     report["goals"] = _goals(report)
 
@@ -365,6 +382,14 @@ def render_markdown(r: dict) -> str:
         t, f = lift.get("table", {}), lift.get("float", {})
         L.append(f"| {name} | {t.get('n', 0)} | {_fmt(t.get('success_rate'))} | {_fmt(t.get('top10_success_rate'))} | "
                  f"{_fmt(f.get('success_rate'))} | {_fmt(f.get('top10_success_rate'))} | {t.get('outcomes')} / {f.get('outcomes')} |")
+    L += ["", "### With the table as a support plane (`--support-plane`: the hand may not pass below it)", "",
+          "| experiment | candidates | collision share before -> after | table success before -> after | top-1 after |",
+          "|---|---|---|---|---|"]
+    for name in EXPERIMENTS:
+        rc = r["experiments"][name]["reach"]
+        a, b = rc["without_support"], rc["with_support"]
+        L.append(f"| {name} | {a['n']} -> {b['candidates']} | {_fmt(a['collision_share'])} -> {_fmt(b['collision_share'])} | "
+                 f"{_fmt(a['success_rate'])} -> {_fmt(b['success_rate'])} | {b['top1_success']} |")
     g = r["goals"]
     L += ["", f"Goal: top-10 >= 98 % lifted on each paper object: **{'met' if g['top10_goal_met'] else 'not met'}**.", ""]
     L += ["## The criterion study", "",
