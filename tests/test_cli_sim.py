@@ -1,0 +1,68 @@
+"""The simulation commands end to end: simulate, run, demo, paper --quick, view without a display."""
+import json
+
+import pytest
+
+from opgrasp.experiments.cli import main
+
+
+def test_plan_then_simulate_writes_results_in_grasp_order(tmp_path, capsys):
+    grasps = tmp_path / "box.grasps.json"
+    assert main(["plan", "--object", "box", "-o", str(grasps)]) == 0
+    results = tmp_path / "box.results.json"
+    assert main(["simulate", str(grasps), "--top", "3", "-o", str(results)]) == 0
+    assert "success rate" in capsys.readouterr().out
+    data = json.loads(results.read_text())
+    assert data["format"] == "opgrasp.results/1" and data["protocol"] == "table"
+    assert [t["index"] for t in data["trials"]] == [0, 1, 2]
+    assert all(t["outcome"] == "lifted" for t in data["trials"])     # the box's best three
+    assert data["physics"]["timestep"] > 0
+
+
+def test_run_plans_and_simulates(tmp_path, capsys):
+    out = tmp_path / "c.grasps.json"
+    assert main(["run", "--object", "cylinder", "--top", "2", "--protocol", "float", "-o", str(out)]) == 0
+    res = json.loads((tmp_path / "c.results.json").read_text())
+    assert res["protocol"] == "float" and len(res["trials"]) == 2
+
+
+def test_simulate_refuses_an_old_grasp_file_with_one_line(tmp_path, capsys):
+    old = tmp_path / "old.grasps.json"
+    old.write_text(json.dumps({"format": "opgrasp.grasps/0", "grasps": []}))
+    out = tmp_path / "x.results.json"
+    assert main(["simulate", str(old), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "format" in err[0] and not out.exists()
+
+
+def test_demo_writes_report_and_picture(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "-o", str(out), "--top", "3"]) == 0
+    report = (out / "report.md").read_text()
+    assert "Lift success of the top 3" in report and (out / "box.png").stat().st_size > 10_000
+
+
+def test_paper_quick_report_has_every_section(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert main(["paper", "--quick", "-o", str(out), "--workers", "1"]) == 0
+    text = (out / "report.md").read_text()
+    for section in ("Table 1 (box)", "Table 2 (cylinder)", "Data reduction", "Stage timings",
+                    "Lift success of the candidates", "support plane", "The criterion study", "Where the criterion"):
+        assert section in text
+    report = json.loads((out / "report.json").read_text())
+    assert report["experiments"]["box"]["stats"]["points"] == 8400
+    assert report["experiments"]["cylinder"]["stats"]["points"] == 10800
+    assert {"table", "float"} <= set(report["criterion"])
+    for name in ("labels_box", "hough_box", "hough_cylinder", "grasps_box", "area_table"):
+        assert (out / report["figures"][name]).exists()
+
+
+def test_view_without_display_is_one_clear_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    grasps = tmp_path / "b.grasps.json"
+    assert main(["plan", "--object", "box", "-o", str(grasps)]) == 0
+    capsys.readouterr()
+    assert main(["view", str(grasps), "--index", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "display" in err[0].lower()
