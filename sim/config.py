@@ -30,8 +30,9 @@ class PhysicsConfig:
     impratio: float = 10.0              # Menagerie 2F-85, DexGraspBench
     noslip_iterations: int = 0          # 0: noslip costs 1.4-5x; creep at impratio 10 is ~0.13 mm/s
     # -- contact: friction coefficients (sliding, torsional m, rolling m). Sliding 1.0 as ACRONYM and
-    # GraspDataGen; torsional 0.02 m as DexGraspBench (0.005 m pivoted an off-centre bar, notes §1);
-    # rolling 1e-4 m as robosuite's table.
+    # GraspDataGen; rolling 1e-4 m as robosuite's table. Torsional 0.001 m, measured: DexGraspBench's
+    # 0.02 m let a 1 mm rim strip resist 0.8 N m (a can held by its top 1 mm survived the pulls); at
+    # 0.001 m torsion comes from the spread of the pad's several contact points, as area should.
     friction: tuple = (1.0, 0.001, 1e-4)
     pad_condim: int = 4                 # sliding + torsional friction on the pads (notes, DexGraspBench)
     pad_solref: tuple = (0.004, 1.0)    # s, damping ratio; Menagerie 2F-85 pads; >= 2 * timestep
