@@ -4,7 +4,6 @@ import sys
 
 import numpy as np
 import pytest
-import trimesh
 
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments.acronym import (ACRONYM_PAD_CENTRE_Z, acronym_to_ours, export_acronym,
