@@ -217,7 +217,10 @@ def _default_results_path(grasps_path: str) -> str:
 
 def cmd_run(args):
     from opgrasp.sim import simulate_file
-    job = _plan(args)
+    if args.view_from == "camera":
+        job = _camera_plan(args)
+    else:
+        job = _plan(args)
     job.write(args.output)
     print_plan_summary(job, args.output)
     if len(job.grasps) == 0:
@@ -226,6 +229,23 @@ def cmd_run(args):
         protocol=args.protocol, top=args.top, workers=args.workers, output=args.results or _default_results_path(args.output)))
     print_sim_summary(results, args.results or _default_results_path(args.output))
     return 0
+
+
+def _camera_plan(args):
+    """Plan from what simulated depth cameras see of the true object (sim/camera.py)."""
+    import dataclasses as dc
+
+    from opgrasp.experiments.camera_cli import partial_view_plan
+    from opgrasp.planner.config import PlannerConfig
+    from opgrasp.planner.objects import load_builtin, load_mesh
+    if not (args.object or args.mesh):
+        raise OpgraspError("--view-from camera needs the true object: --object NAME or --mesh PATH")
+    if args.views < 1:
+        raise OpgraspError("--views must be >= 1")
+    obj = load_builtin(args.object) if args.object else load_mesh(args.mesh, scale=args.scale)
+    config = dc.replace(PlannerConfig(), voxel_size=args.voxel_mm / 1000, rotation_step=args.rotation_step_deg * DEG,
+                        min_contact_area_frac=args.min_contact_area)
+    return partial_view_plan(obj, views=args.views, seed=args.seed, gripper=args.gripper, planner_config=config)
 
 
 def cmd_demo(args):
@@ -287,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim_flags(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.grasps.json")
     p.add_argument("--results", metavar="FILE.results.json", help="default: beside the grasp file")
+    p.add_argument("--view-from", choices=("model", "camera"), default="model",
+                   help="model: sample the whole surface; camera: plan from simulated depth cameras (partial views)")
+    p.add_argument("--views", type=int, default=2, help="cameras around the object for --view-from camera (default 2)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("demo", help="plan and simulate the builtin box; write a small report with a picture")

@@ -66,3 +66,10 @@ def test_view_without_display_is_one_clear_line(tmp_path, capsys, monkeypatch):
     assert main(["view", str(grasps), "--index", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "display" in err[0].lower()
+
+
+def test_run_from_two_simulated_cameras_lifts_the_box(tmp_path, capsys):
+    out = tmp_path / "cam.grasps.json"
+    assert main(["run", "--object", "box", "--view-from", "camera", "--views", "2", "--top", "2", "-o", str(out)]) == 0
+    res = json.loads((tmp_path / "cam.results.json").read_text())
+    assert [t["outcome"] for t in res["trials"]] == ["lifted", "lifted"]
