@@ -1,5 +1,6 @@
 """MuJoCo simulation of plate grasps: build a scene, run trials, classify outcomes, write results."""
 from .batch import simulate, trial_result
+from .camera import CameraConfig, render_partial_cloud
 from .config import PhysicsConfig, physics_dict, resolve
 from .outcome import OUTCOMES, classify
 from .results import RESULTS_FORMAT, simulate_file
@@ -9,4 +10,4 @@ from .viewer import view_trial
 
 __all__ = ["simulate", "simulate_file", "run_trial", "trial_result", "classify", "PhysicsConfig",
            "build_scene", "Scene", "TrialRecord", "OUTCOMES", "RESULTS_FORMAT", "physics_dict",
-           "resolve", "view_trial"]
+           "resolve", "view_trial", "CameraConfig", "render_partial_cloud"]
