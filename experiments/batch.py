@@ -86,9 +86,14 @@ def load_ref(ref: str):
 
 # ------------------------------------------------------------------------------- settings
 def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int | None = None,
-                   sample: int | None = None, seed: int = 0, gripper: str = "plate") -> dict:
-    """Everything that decides an object's files; stored in each results file and compared on resume."""
-    from opgrasp.planner.config import PlannerConfig, SamplingConfig, config_to_dict
+                   sample: int | None = None, seed: int = 0, gripper: str = "plate",
+                   support: bool | None = None) -> dict:
+    """Everything that decides an object's files; stored in each results file and compared on resume.
+
+    support : both planners know the table the object stands on (z = 0, where the simulator puts
+        it): the paper planner's `support_plane`, the baseline's `table_z`. None: on for `table`.
+    """
+    from opgrasp.planner.config import SamplingConfig, config_to_dict
     from opgrasp.sim.config import PROTOCOLS
 
     if planner not in PLANNERS:
@@ -99,18 +104,21 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         raise OpgraspError(f"--top must be an integer >= 1, got {top}")
     if sample is not None and (int(sample) != sample or sample < 0):
         raise OpgraspError(f"--sample must be an integer >= 0, got {sample}")
-    if planner == "paper":
-        config = config_to_dict(dataclasses.replace(PlannerConfig(), seed=int(seed)))
-    else:
-        config = config_to_dict(_antipodal_config(protocol))
+    support = protocol == "table" if support is None else bool(support)
+    config = planner_config(planner, seed=int(seed), support=support)
     return {"planner": planner, "protocol": protocol, "top": top, "sample": sample, "seed": int(seed),
-            "gripper": gripper, "sampling": config_to_dict(SamplingConfig()), "planner_config": config}
+            "gripper": gripper, "support": support, "sampling": config_to_dict(SamplingConfig()),
+            "planner_config": config_to_dict(config)}
 
 
-def _antipodal_config(protocol: str):
+def planner_config(planner: str, *, seed: int, support: bool):
+    """The PlannerConfig (paper) or AntipodalConfig (baseline) of a batch; the table is the plane z = 0."""
     from opgrasp.planner.antipodal import AntipodalConfig
-    # Objects rest on z = 0 (the table); the baseline knows the table as GPD does.
-    return AntipodalConfig(table_z=0.0 if protocol == "table" else None)
+    from opgrasp.planner.config import PlannerConfig
+    if planner == "paper":
+        return dataclasses.replace(PlannerConfig(), seed=seed,
+                                   support_plane=(0.0, 0.0, 1.0, 0.0) if support else None)
+    return AntipodalConfig(table_z=0.0 if support else None)
 
 
 # ------------------------------------------------------------------------- one object
@@ -122,10 +130,10 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     """
     from opgrasp.planner.antipodal import plan_antipodal
     from opgrasp.planner.cloud import sample_cloud
-    from opgrasp.planner.config import PlannerConfig, SamplingConfig, config_to_dict
+    from opgrasp.planner.config import SamplingConfig, config_to_dict
     from opgrasp.planner.grasps import GRASPS_FORMAT, GraspSet, grasps_to_list
     from opgrasp.planner.gripper import load_gripper
-    from opgrasp.planner.pipeline import Plan, _check_fits, plan_cloud
+    from opgrasp.planner.pipeline import _check_fits, plan_cloud
     from opgrasp.sim import physics_dict, resolve, simulate
     from opgrasp.sim.results import RESULTS_FORMAT, summarize
 
@@ -134,10 +142,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     sampling = SamplingConfig(**settings["sampling"])
     if obj.points_count:   # a builtin's paper point count, as `opgrasp plan --object` samples it
         sampling = dataclasses.replace(sampling, points_count=obj.points_count)
-    if settings["planner"] == "paper":
-        config = dataclasses.replace(PlannerConfig(), seed=seed)
-    else:
-        config = _antipodal_config(settings["protocol"])
+    config = planner_config(settings["planner"], seed=seed, support=settings["support"])
     error = None
     stats: dict = {}
     t0 = time.perf_counter()
@@ -200,7 +205,7 @@ def summary_row(name: str, source: str, trials: list[dict], n_grasps: int, top: 
     ok = np.array([t["success"] for t in trials], dtype=bool)
     n_head = n_grasps if top is None else min(top, n_grasps)
     head, tail = idx < n_head, idx >= n_head
-    first = ok[idx < TOP_K]
+    first = ok[head & (idx < TOP_K)]     # the ranked head only, never sampled grasps
     if n_grasps == 0:
         success_all = None
     elif tail.any():   # stratified: the simulated head exactly, the sample for the rest
@@ -302,14 +307,15 @@ def _ray(jobs, workers: int, address):
 
 # ------------------------------------------------------------------------------- the batch
 def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "table", top: int | None = None,
-              workers: int = 1, seed: int = 0, sample: int | None = None, use_ray=None,
-              progress=None) -> dict:
+              workers: int = 1, seed: int = 0, sample: int | None = None, support: bool | None = None,
+              use_ray=None, progress=None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
         references (`builtin:NAME`, `everyday:NAME`, mesh paths) or (name, ref) pairs
     out_dir : created if missing; holds NAME.grasps.json, NAME.results.json, summary.json, summary.md
     top : simulate the K best grasps of each object (None: all); sample: plus this many of the rest
+    support : the planners know the table at z = 0 (default: under the table protocol)
     workers : objects planned and simulated at once (processes, or Ray CPUs for a local Ray)
     use_ray : None/False for the process pool; True or "local" for a local Ray; else a Ray address
     progress : progress(row) once per object as it finishes; rows resumed from an earlier run come
@@ -317,7 +323,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
-    settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed)
+    settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed,
+                              support=support)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:
@@ -418,11 +425,14 @@ def summary_table(summary: dict) -> str:
                  f"(pooled {_pct(o['success_all_pooled'])}) | {o['plan_seconds']:.1f} | {o['sim_seconds']:.1f} |")
     sampled = "all grasps" if s["top"] is None else f"the best {s['top']}" + (
         f" plus a seeded sample of {s['sample']} of the rest" if s["sample"] else "")
-    note = (f"Planner `{s['planner']}`, protocol `{s['protocol']}`, seed {s['seed']}; simulated: {sampled} per object. "
+    table = "knows the table at z = 0" if s.get("support") else "does not know the table"
+    note = (f"Planner `{s['planner']}` ({table}), protocol `{s['protocol']}`, seed {s['seed']}; simulated: {sampled} "
+            "per object. "
             "top-1: the best grasp lifted (an object without grasps counts as a failure); top-10: share of the "
             "first 10 grasps that lifted; all grasps: share of all the planner's grasps that lift (estimated "
             "from the sample where one was drawn); overall rates are means over objects with grasps, except "
-            "top-1 (over all objects) and pooled (over all grasps).")
+            "top-1 (over all objects) and pooled (over all grasps). plan s: the planner from the oriented cloud "
+            "to ranked grasps; sim s: scene build (convex decomposition, cached on disk) and trials.")
     return "\n".join(lines) + "\n\n" + note + "\n"
 
 
@@ -470,6 +480,9 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="objects at once: processes, or local Ray CPUs (default 1)")
     p.add_argument("--ray", nargs="?", const=True, default=None, metavar="ADDRESS",
                    help=f"run on Ray (needs '{RAY_EXTRA}'): a cluster's ADDRESS, or a local Ray when none")
+    p.add_argument("--no-support", dest="support", action="store_false", default=None,
+                   help="plan as if there were no table (default: both planners avoid the table at z = 0 "
+                        "under --protocol table)")
     p.add_argument("--scale", type=float, help="multiply the folder's mesh coordinates by this (0.001 for mm)")
     p.add_argument("--seed", type=int, default=0, help="random seed for sampling, planning and grasp samples")
     p.set_defaults(func=cmd_batch)
@@ -481,7 +494,7 @@ def cmd_batch(args) -> int:
     try:
         summary = run_batch(refs, args.output, planner=args.planner, protocol=args.protocol,
                             top=None if args.all else args.top, workers=args.workers, seed=args.seed,
-                            sample=args.sample, use_ray=args.ray, progress=bar)
+                            sample=args.sample, support=args.support, use_ray=args.ray, progress=bar)
     finally:
         bar.close()
     print(summary_table(summary))

@@ -38,6 +38,7 @@ def test_batch_writes_grasps_results_and_summary_for_every_object(first):
     for name in ("box", "cylinder"):
         data, grasps = read_grasp_file(out / f"{name}.grasps.json")
         assert data["planner"]["name"] == "paper" and len(grasps) > 10
+        assert data["planner"]["support_plane"] == [0.0, 0.0, 1.0, 0.0]    # the table under the object
         results = json.loads((out / f"{name}.results.json").read_text())
         assert results["format"] == "opgrasp.results/1" and results["protocol"] == "table"
         assert [t["index"] for t in results["trials"]] == [0, 1, 2, 3]
@@ -171,3 +172,42 @@ def test_ray_runs_the_same_per_object_function(first, tmp_path):
     summary = run_batch(OBJECTS, tmp_path, top=4, seed=0, workers=2, use_ray=True)
     assert summary["executor"] == "ray" and summary["computed"] == 2
     assert _rows(summary) == _rows(local)
+
+
+def _summary(planner, rows):
+    from opgrasp.experiments.batch import batch_settings, summarize_batch
+    return summarize_batch(rows, batch_settings(planner=planner, top=10))
+
+
+def _row(name, n, top1, top10, all_):
+    return {"name": name, "source": name, "candidates": n, "simulated": min(n, 10), "top1": top1, "top10": top10,
+            "top10_n": min(n, 10), "success_simulated": top10, "success_all": all_, "outcomes": {},
+            "plan_seconds": 0.1, "sim_seconds": 0.1}
+
+
+def test_compare_states_where_the_baseline_wins_and_the_goals():
+    from opgrasp.experiments.compare import compare_markdown, join
+    paper = _summary("paper", [_row("a", 50, True, 1.0, 0.9), _row("b", 0, False, None, None)])
+    base = _summary("antipodal", [_row("a", 80, True, 0.8, 0.5), _row("b", 30, True, 0.5, 0.4)])
+    result = join({"paper": paper, "antipodal": base})
+    assert {(w["name"], w["metric"]) for w in result["baseline_wins"]} == {("b", "top1"), ("b", "top10"),
+                                                                         ("b", "success_all")}
+    g = result["goals"]
+    assert g["paper_top1"] == 0.5 and not g["top1_met"]
+    assert g["all_grasps_points_mean"] == pytest.approx(100 * (0.9 - 0.45))          # means over objects with grasps
+    assert g["all_grasps_points_pooled"] == pytest.approx(100 * (0.9 - (40 + 12) / 110), abs=0.1)
+    assert g["all_grasps_met"]
+    text = compare_markdown(result)
+    assert "| paper | 1/2 |" in text and "b (100 % vs 0 %)" in text
+
+
+def test_compare_cli_writes_report_json_and_figure(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "builtin:box,cylinder", "-o", str(out), "--top", "2", "--sample", "2"]) == 0
+    assert "Paper planner vs antipodal baseline" in capsys.readouterr().out
+    data = json.loads((out / "compare.json").read_text())
+    assert [r["name"] for r in data["objects"]] == ["box", "cylinder"] and data["settings"]["support"] is True
+    for planner in ("paper", "antipodal"):
+        batch = json.loads((out / planner / "summary.json").read_text())
+        assert data["overall"][planner] == batch["overall"] and batch["overall"]["simulated"] == 8
+    assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG" and "## Where the baseline wins" in (out / "compare.md").read_text()
