@@ -115,10 +115,7 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tup
     means = subsets.mean(axis=1)
     dev = subsets - means[:, None, :]
     covs = np.einsum("tki,tkj->tij", dev, dev) / 3.0 + 1e-6 * np.eye(3)
-    inv = np.linalg.inv(covs)
-    diff = sample[None, :, :] - means[:, None, :]            # (t, m, 3)
-    d2 = np.sum((diff @ inv) * diff, axis=2)
-    med = np.median(d2, axis=1)
+    med = np.median(_mahalanobis2(sample, means, np.linalg.inv(covs)), axis=1)
     volume = np.linalg.det(covs) * med ** 3
     best = int(np.argmin(volume))
     scale = covs[best] * max(med[best], 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
@@ -132,6 +129,23 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tup
     diff = coords - mean
     d2 = np.sum((diff @ np.linalg.inv(cov + 1e-9 * np.eye(3))) * diff, axis=1)
     return np.sqrt(np.clip(eig[::-1], 0.0, None)), d2 <= _CHI2_3_999
+
+
+def _mahalanobis2(points: np.ndarray, means: np.ndarray, inv: np.ndarray) -> np.ndarray:
+    """(t, m) squared Mahalanobis distances of (m, 3) points from t ellipsoids (means, inverse covs).
+
+    (p - mu)^T A (p - mu) = quad(p) . a - 2 (A mu) . p + mu^T A mu: one (t, 10) x (10, m) matrix
+    product instead of t small batched ones. Points are centred first so the expanded terms stay
+    small; the candidates LMedS keeps are well conditioned, where this agrees to ~1e-15.
+    """
+    centre = points.mean(axis=0)
+    p, mu = points - centre, means - centre
+    iu = np.triu_indices(3)
+    weight = np.where(iu[0] == iu[1], 1.0, 2.0)                 # off-diagonal terms appear twice
+    features = np.column_stack([p[:, iu[0]] * p[:, iu[1]], p, np.ones(len(p))])   # (m, 10)
+    a_mu = np.einsum("tij,tj->ti", inv, mu)
+    coef = np.column_stack([inv[:, iu[0], iu[1]] * weight, -2.0 * a_mu, np.einsum("ti,ti->t", a_mu, mu)])
+    return coef @ features.T
 
 
 def _local_coords(normals, rho, config: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
