@@ -16,10 +16,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.contact import ball_pairs
 from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import CYLINDER, PLANE
 from opgrasp.planner.voxels import VoxelGrid
+
+# Weight of normal opposition against distance in the 6-D pair query (any value is exact; 0.5
+# returns the fewest candidate pairs on the paper's box).
+_NORMAL_WEIGHT = 0.5
 
 
 @dataclass(frozen=True)
@@ -29,6 +32,28 @@ class Opposing:
     keep: np.ndarray
     partner: np.ndarray
     depth: np.ndarray
+
+
+def _opposed_ball_pairs(c, n, query, radius, max_angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) with c_b within radius_a of query_a and n_b within `max_angle` of -n_a.
+
+    One 6-D ball query over (position, scaled normal) returns a superset: opposition then counts
+    like distance, so a box's own and adjacent faces (|n_a + n_b| >= 1.4) drop out in the tree
+    instead of in numpy. Both exact conditions are applied after.
+    """
+    r_max = float(radius.max())
+    gap = np.sqrt(2.0 - 2.0 * np.cos(max_angle))          # largest |n_a + n_b| of an opposed pair
+    scale = _NORMAL_WEIGHT * r_max / gap
+    queries = cKDTree(np.hstack([query, -scale * n]))
+    voxels = cKDTree(np.hstack([c, scale * n]))
+    bound = r_max * np.hypot(1.0, _NORMAL_WEIGHT)
+    pairs = queries.sparse_distance_matrix(voxels, bound, output_type="ndarray")
+    a, b = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    opposed = np.einsum("ij,ij->i", n[a], n[b]) <= -np.cos(max_angle)
+    a, b = a[opposed], b[opposed]
+    off = c[b] - query[a]
+    inside = np.einsum("ij,ij->i", off, off) <= radius[a] ** 2
+    return a[inside], b[inside]
 
 
 def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> Opposing:
@@ -43,7 +68,7 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     half_w = gripper.finger_width / 2
     widen = np.where(voxels.labels == PLANE, 0.0, reach * np.tan(config.cone_half_angle))
     radius = np.hypot(reach / 2, half_w + widen)
-    a, b = ball_pairs(cKDTree(c), c - n * (reach / 2), radius)
+    a, b = _opposed_ball_pairs(c, n, c - n * (reach / 2), radius, config.opposing_max_angle)
 
     d = np.einsum("ij,ij->i", c[a] - c[b], n[a])
     lateral = (c[b] - c[a]) + d[:, None] * n[a]
@@ -58,10 +83,9 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     in_region = np.where(label == PLANE, total <= half_w,
                          np.where((label == CYLINDER) & (axis_len > 0.5),
                                   (along <= half_w) & (across <= cone), total <= cone))
-    opposed = np.einsum("ij,ij->i", n[a], n[b]) <= -np.cos(config.opposing_max_angle)
-    ok = in_region & opposed & (d > config.voxel_size / 2)
+    ok = in_region & (d > config.voxel_size / 2)
     a, b, d = a[ok], b[ok], d[ok]
-    order = np.lexsort((d, a))                               # by voxel, nearest first
+    order = np.lexsort((b, d, a))                            # by voxel, nearest first (ties: lower b)
     a, b, d = a[order], b[order], d[order]
     first = np.unique(a, return_index=True)[1]
     partner[a[first]] = b[first]
