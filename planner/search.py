@@ -60,16 +60,31 @@ def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) 
 def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -> np.ndarray:
     """(k,) reason code for (k, 4, 4) poses: 0 clear, 3 palm hit, 4 plate hit on the way in.
 
-    obstacles : (u, 3) points of the object, object frame. Coordinates of every obstacle in every
-    gripper frame come from three (k, u) matrix products.
+    obstacles : (u, 3) points of the object, object frame. Every obstacle is tested in every
+    gripper frame; poses go in chunks so the (chunk, u) arrays stay in cache.
     """
-    axes, origin = poses[:, :3, :3], poses[:, :3, 3]
-    local = [axes[:, :, i] @ obstacles.T - np.einsum("ij,ij->i", axes[:, :, i], origin)[:, None] for i in range(3)]
-    lx, ly, lz = np.abs(local[0]), np.abs(local[1]), local[2]
+    reason = np.zeros(len(poses), dtype=int)
+    for start in range(0, len(poses), _CLEARANCE_CHUNK):
+        part = slice(start, start + _CLEARANCE_CHUNK)
+        reason[part] = _clearance_chunk(poses[part], np.asarray(obstacles, dtype=float), gripper)
+    return reason
+
+
+_CLEARANCE_CHUNK = 128   # poses per chunk: 128 x 2,400 obstacles x 8 B = 2.4 MB per coordinate
+
+
+def _clearance_chunk(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -> np.ndarray:
+    k = len(poses)
+    rows = poses[:, :3, :3].transpose(0, 2, 1).reshape(3 * k, 3)     # x, y, z axis of each pose
+    offset = np.einsum("ij,ij->i", rows, np.repeat(poses[:, :3, 3], 3, axis=0))
+    local = (rows @ obstacles.T - offset[:, None]).reshape(k, 3, -1)  # one product for all poses
+    lx, ly, lz = np.abs(local[:, 0]), np.abs(local[:, 1]), local[:, 2]
     half_open = gripper.max_opening / 2
     in_slab = (lx <= half_open + gripper.finger_thickness) & (ly <= gripper.finger_width / 2)
-    palm = (in_slab & (lz <= -(gripper.finger_length / 2 + gripper.palm_clearance))).any(axis=1)
-    plate = (in_slab & (lx >= half_open) & (lz <= gripper.finger_length / 2)).any(axis=1)
+    # Nearest-to-the-back obstacle in the slab decides the palm, in the plates' part the plates.
+    depth = np.where(in_slab, lz, np.inf)
+    palm = depth.min(axis=1) <= -(gripper.finger_length / 2 + gripper.palm_clearance)
+    plate = np.where(lx >= half_open, depth, np.inf).min(axis=1) <= gripper.finger_length / 2
     return np.where(palm, 3, np.where(plate, 4, 0))
 
 
