@@ -10,8 +10,6 @@ per cm^2) and 5 mm cells a fully covered pad reads about 0.9 of its area (empty 
 """
 from __future__ import annotations
 
-from itertools import chain
-
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -21,13 +19,14 @@ from opgrasp.planner.gripper import Gripper
 FACING_COS = 0.5  # a touching point's normal is within 60 deg of the pad's inward direction
 
 
-def ball_pairs(tree: cKDTree, centers: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
-    """All (i, j) with tree point j within `radius` of centers[i], as two flat index arrays."""
-    hits = tree.query_ball_point(centers, radius)
-    lengths = np.fromiter(map(len, hits), dtype=np.int64, count=len(hits))
-    i = np.repeat(np.arange(len(hits)), lengths)
-    j = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(lengths.sum()))
-    return i, j
+def ball_pairs(tree: cKDTree, centers: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """All (i, j) with tree point j within `radius` of centers[i], as two flat index arrays.
+
+    One sparse tree-against-tree query: the pairs come back as arrays, not as a Python list per
+    centre. In no particular order.
+    """
+    pairs = cKDTree(centers).sparse_distance_matrix(tree, radius, output_type="ndarray")
+    return pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
 
 
 def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, tree: cKDTree,

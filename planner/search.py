@@ -61,30 +61,51 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -
     """(k,) reason code for (k, 4, 4) poses: 0 clear, 3 palm hit, 4 plate hit on the way in.
 
     obstacles : (u, 3) points of the object, object frame. Every obstacle is tested in every
-    gripper frame; poses go in chunks so the (chunk, u) arrays stay in cache.
+    gripper frame, a chunk of poses at a time in buffers allocated once: the (chunk, u) arrays
+    stay in cache and fresh pages are not faulted in for every temporary.
     """
+    obstacles_t = np.ascontiguousarray(np.asarray(obstacles, dtype=float).T)
     reason = np.zeros(len(poses), dtype=int)
+    shape = (min(len(poses), _CLEARANCE_CHUNK), obstacles_t.shape[1])
+    buffers = _ClearanceBuffers(np.empty((3 * shape[0], shape[1])), np.empty(shape), np.empty(shape, bool),
+                                np.empty(shape, bool))
     for start in range(0, len(poses), _CLEARANCE_CHUNK):
         part = slice(start, start + _CLEARANCE_CHUNK)
-        reason[part] = _clearance_chunk(poses[part], np.asarray(obstacles, dtype=float), gripper)
+        reason[part] = _clearance_chunk(poses[part], obstacles_t, gripper, buffers)
     return reason
 
 
 _CLEARANCE_CHUNK = 128   # poses per chunk: 128 x 2,400 obstacles x 8 B = 2.4 MB per coordinate
 
 
-def _clearance_chunk(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -> np.ndarray:
+@dataclass(frozen=True)
+class _ClearanceBuffers:
+    local: np.ndarray     # (3 chunk, u) obstacle coordinates in each pose's frame
+    depth: np.ndarray     # (chunk, u)
+    mask: np.ndarray      # (chunk, u) bool
+    scratch: np.ndarray   # (chunk, u) bool
+
+
+def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffers) -> np.ndarray:
     k = len(poses)
     rows = poses[:, :3, :3].transpose(0, 2, 1).reshape(3 * k, 3)     # x, y, z axis of each pose
     offset = np.einsum("ij,ij->i", rows, np.repeat(poses[:, :3, 3], 3, axis=0))
-    local = (rows @ obstacles.T - offset[:, None]).reshape(k, 3, -1)  # one product for all poses
-    lx, ly, lz = np.abs(local[:, 0]), np.abs(local[:, 1]), local[:, 2]
+    local = np.matmul(rows, obstacles_t, out=buf.local[:3 * k])       # one product for all poses
+    local -= offset[:, None]
+    local = local.reshape(k, 3, -1)
+    lx, ly, lz = local[:, 0], local[:, 1], local[:, 2]
+    np.abs(lx, out=lx)
+    np.abs(ly, out=ly)
     half_open = gripper.max_opening / 2
-    in_slab = (lx <= half_open + gripper.finger_thickness) & (ly <= gripper.finger_width / 2)
+    in_slab = np.less_equal(lx, half_open + gripper.finger_thickness, out=buf.mask[:k])
+    in_slab &= np.less_equal(ly, gripper.finger_width / 2, out=buf.scratch[:k])
     # Nearest-to-the-back obstacle in the slab decides the palm, in the plates' part the plates.
-    depth = np.where(in_slab, lz, np.inf)
+    depth = buf.depth[:k]
+    depth.fill(np.inf)
+    np.copyto(depth, lz, where=in_slab)
     palm = depth.min(axis=1) <= -(gripper.finger_length / 2 + gripper.palm_clearance)
-    plate = np.where(lx >= half_open, depth, np.inf).min(axis=1) <= gripper.finger_length / 2
+    np.copyto(depth, np.inf, where=np.less(lx, half_open, out=buf.scratch[:k]))
+    plate = depth.min(axis=1) <= gripper.finger_length / 2
     return np.where(palm, 3, np.where(plate, 4, 0))
 
 
