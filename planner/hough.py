@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opgrasp.planner.config import PlannerConfig
+from opgrasp.planner.voxels import group_codes, stable_group_order
 
 PLANE, CYLINDER, OTHER = 0, 1, 2
 LABEL_NAMES = ("plane", "cylinder", "other")
@@ -232,10 +233,9 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     low = keys.min(axis=0)
     span = keys.max(axis=0) - low + 1
     code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
-    _, first, inverse, votes = np.unique(code, return_index=True, return_inverse=True, return_counts=True)
-    uniq = keys[first]
-    inverse = inverse.reshape(-1)
-    order = np.argsort(inverse, kind="stable")
+    uniq_code, inverse, votes = group_codes(code)
+    uniq = np.column_stack(np.unravel_index(uniq_code, tuple(span))) + low
+    order = stable_group_order(inverse, len(votes))
     starts = np.concatenate([[0], np.cumsum(votes)])
     members = [order[starts[b]:starts[b + 1]] for b in range(len(uniq))]
 

@@ -42,12 +42,44 @@ def _majority(inverse: np.ndarray, values: np.ndarray, n_voxels: int, n_values: 
     return table.reshape(n_voxels, n_values).argmax(axis=1)
 
 
+def group_codes(code: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`np.unique(code, return_inverse=True, return_counts=True)` for non-negative int codes.
+
+    Voxel and Hough-bin codes are dense (a few thousand values for a million points), so a
+    bincount over the code range replaces the sort; sparse codes fall back to `np.unique`.
+    """
+    top = int(code.max()) + 1 if len(code) else 0
+    if top > 4 * len(code) + 4096:
+        uniq, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+        return uniq, inverse.reshape(-1), counts
+    counts = np.bincount(code, minlength=top)
+    uniq = np.flatnonzero(counts)
+    slot = np.zeros(top, dtype=np.int64)
+    slot[uniq] = np.arange(len(uniq))
+    return uniq, slot[code], counts[uniq]
+
+
+def stable_group_order(inverse: np.ndarray, n_groups: int) -> np.ndarray:
+    """Indices sorting `inverse` by group, input order within a group (a stable argsort).
+
+    With fewer than 65,536 groups the keys fit 16 bits, where numpy's stable sort is a radix sort.
+    """
+    keys = inverse.astype(np.uint16) if n_groups <= np.iinfo(np.uint16).max else inverse
+    return np.argsort(keys, kind="stable")
+
+
 def _voxel_codes(points, origin, size):
+    """(n, 3) integer voxel keys, their (n,) codes from 0, and the lowest key and span of the codes."""
     keys = np.floor((points - origin) / size + 0.5).astype(np.int64)
     low = keys.min(axis=0)
     span = keys.max(axis=0) - low + 1
     code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
-    return keys, code
+    return code, low, span
+
+
+def _decode(code, low, span) -> np.ndarray:
+    """Voxel keys (v, 3) of codes made by `_voxel_codes`."""
+    return np.column_stack(np.unravel_index(code, tuple(span))) + low
 
 
 def thin_per_voxel(points, origin, size: float, cap: int) -> np.ndarray:
@@ -56,11 +88,11 @@ def thin_per_voxel(points, origin, size: float, cap: int) -> np.ndarray:
     Keeps the contact-area search bounded for dense clouds (1M points) without changing it at
     the paper's density (~7 points per 10 mm voxel).
     """
-    _, code = _voxel_codes(points, origin, size)
-    order = np.argsort(code, kind="stable")
-    sorted_code = code[order]
-    starts = np.flatnonzero(np.r_[True, sorted_code[1:] != sorted_code[:-1]])
-    rank = np.arange(len(code)) - np.repeat(starts, np.diff(np.r_[starts, len(code)]))
+    code = _voxel_codes(points, origin, size)[0]
+    _, inverse, counts = group_codes(code)
+    order = stable_group_order(inverse, len(counts))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(code)) - np.repeat(starts, counts)
     return np.sort(order[rank < cap])
 
 
@@ -71,9 +103,8 @@ def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: Pla
     (coherence below `voxel_min_coherence`, e.g. an edge mixing two faces), cannot carry a plate
     and are dropped here, as 5.1.2 allows.
     """
-    keys, code = _voxel_codes(points, origin, config.voxel_size)
-    _, first, inverse, counts = np.unique(code, return_index=True, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    code, low, span = _voxel_codes(points, origin, config.voxel_size)
+    uniq, inverse, counts = group_codes(code)
     v = len(counts)
     sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=v) for i in range(3)])
     nsum = np.column_stack([np.bincount(inverse, weights=normals[:, i], minlength=v) for i in range(3)])
@@ -85,6 +116,6 @@ def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: Pla
     axes = np.where((vcluster >= 0)[:, None], cluster_axes[np.maximum(vcluster, 0)] if n_clusters else 0.0, 0.0)
     keep = (counts >= config.voxel_min_points) & (coherence >= config.voxel_min_coherence)
     means = sums / counts[:, None]
-    return VoxelGrid(keys=keys[first][keep], centers=means[keep],
+    return VoxelGrid(keys=_decode(uniq, low, span)[keep], centers=means[keep],
                      normals=(nsum / np.maximum(length, 1e-12)[:, None])[keep], coherence=coherence[keep],
                      counts=counts[keep], labels=vlabels[keep], axes=np.asarray(axes)[keep], occupied_centers=means)
