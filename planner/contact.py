@@ -44,33 +44,51 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
     all_angles = np.asarray(angles, dtype=float)
     key = np.round(np.mod(all_angles, np.pi if symmetric else 2 * np.pi), 9)
     unique, back = np.unique(key, return_inverse=True)
-    angles = unique
-    m, r = len(centers), len(angles)
+    m = len(centers)
+    if m == 0:
+        return np.zeros((0, len(all_angles), 2))
+    # Both pads of every centre in one tree query: pad p = side * m + centre, side 0 at -x.
+    sign = np.repeat([-1.0, 1.0], m)
+    pad_centers = np.tile(centers, (2, 1)) + (sign * np.tile(widths / 2, 2))[:, None] * np.tile(x_axes, (2, 1))
+    pad, u, v = _touching_points(pad_centers, np.tile(x_axes, (2, 1)), sign, np.tile(e1, (2, 1)),
+                                 np.tile(e2, (2, 1)), points, normals, tree, gripper, config)
+    count = _covered_cells(pad, u, v, unique, 2 * m, gripper, cell)
+    areas = np.minimum(count * cell * cell, gripper.pad_area).reshape(2, m, len(unique)).transpose(1, 2, 0)
+    return areas[:, back.reshape(-1)]
+
+
+def _touching_points(pad_centers, x_axes, sign, e1, e2, points, normals, tree: cKDTree, gripper: Gripper,
+                     config: PlannerConfig):
+    """(pad, u, v) of every (pad, point) pair where the point touches the pad at some rotation.
+
+    u, v : the point's offset from the pad centre along e1, e2 (rotation-invariant). Gathers use
+    `np.take` and masks `flatnonzero`: several times faster than fancy or boolean indexing of rows.
+    """
+    radius = np.hypot(gripper.finger_width, gripper.finger_length) / 2 + config.contact_tolerance
+    pad, j = ball_pairs(tree, pad_centers, radius)
+    x = np.take(x_axes, pad, axis=0)
+    rel = np.take(points, j, axis=0) - np.take(pad_centers, pad, axis=0)
+    near = np.abs(np.einsum("ij,ij->i", rel, x)) <= config.contact_tolerance
+    facing = np.take(sign, pad) * np.einsum("ij,ij->i", np.take(normals, j, axis=0), x) >= FACING_COS
+    hit = np.flatnonzero(near & facing)
+    pad, rel = np.take(pad, hit), np.take(rel, hit, axis=0)
+    u = np.einsum("ij,ij->i", rel, np.take(e1, pad, axis=0))
+    v = np.einsum("ij,ij->i", rel, np.take(e2, pad, axis=0))
+    return pad, u, v
+
+
+def _covered_cells(pad, u, v, angles, n_pads: int, gripper: Gripper, cell: float) -> np.ndarray:
+    """(n_pads * r,) number of pad cells holding a touching point, per pad and rotation."""
+    r = len(angles)
     n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
     n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
-    cos_a, sin_a = np.cos(angles), np.sin(angles)
-    radius = np.hypot(gripper.finger_width, gripper.finger_length) / 2 + config.contact_tolerance
-    areas = np.zeros((m, r, 2))
-    if m == 0:
-        return areas[:, back.reshape(-1)]
-    for side, sign in enumerate((-1.0, 1.0)):
-        pad_centers = centers + sign * (widths / 2)[:, None] * x_axes
-        i, j = ball_pairs(tree, pad_centers, radius)
-        rel = points[j] - pad_centers[i]
-        near = np.abs(np.einsum("ij,ij->i", rel, x_axes[i])) <= config.contact_tolerance
-        facing = sign * np.einsum("ij,ij->i", normals[j], x_axes[i]) >= FACING_COS
-        i, rel = i[near & facing], rel[near & facing]
-        u = np.einsum("ij,ij->i", rel, e1[i])[:, None]
-        v = np.einsum("ij,ij->i", rel, e2[i])[:, None]
-        z = u * cos_a + v * sin_a                      # along the approach axis
-        y = u * sin_a - v * cos_a                      # along y = z x x
-        iy = np.floor((y + gripper.finger_width / 2) / cell).astype(np.int64)
-        iz = np.floor((z + gripper.finger_length / 2) / cell).astype(np.int64)
-        inside = (iy >= 0) & (iy < n_y) & (iz >= 0) & (iz < n_z)
-        pose = i[:, None] * r + np.arange(r)[None, :]
-        code = (pose * (n_y * n_z) + iy * n_z + iz)[inside]
-        covered = np.zeros(m * r * n_y * n_z, dtype=bool)
-        covered[code] = True
-        count = covered.reshape(m * r, n_y * n_z).sum(axis=1)
-        areas[:, :, side] = np.minimum(count * cell * cell, gripper.pad_area).reshape(m, r)
-    return areas[:, back.reshape(-1)]
+    u, v = u[:, None], v[:, None]
+    z = u * np.cos(angles) + v * np.sin(angles)          # along the approach axis
+    y = u * np.sin(angles) - v * np.cos(angles)          # along y = z x x
+    iy = np.floor((y + gripper.finger_width / 2) / cell)
+    iz = np.floor((z + gripper.finger_length / 2) / cell)
+    inside = (iy >= 0) & (iy < n_y) & (iz >= 0) & (iz < n_z)
+    code = ((pad[:, None] * r + np.arange(r)) * (n_y * n_z)).astype(np.float64) + iy * n_z + iz
+    covered = np.zeros(n_pads * r * n_y * n_z, dtype=bool)
+    covered[np.take(code, np.flatnonzero(inside)).astype(np.int64)] = True
+    return covered.reshape(n_pads * r, n_y * n_z).sum(axis=1)
