@@ -109,6 +109,34 @@ def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffer
     return np.where(palm, 3, np.where(plate, 4, 0))
 
 
+_SURE_MARGIN = 1e-6   # m; far above rounding, so a pose found here is blocked in `hand_clearance` too
+
+
+def surely_palm_blocked(poses: np.ndarray, widths: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -> np.ndarray:
+    """(k,) True where an obstacle lies in a ball that fits in the palm's blocked region.
+
+    A cheap first pass for `hand_clearance` (most poses on a box are blocked behind the palm):
+    per pose, one ball behind each pad (where the grasped faces continue), of radius just under
+    half the finger width, its front just behind the palm's front and inside the plates' slab.
+    A point in it has |y| < w/2, |x| < the slab and z < the palm's front by `_SURE_MARGIN`, so
+    `hand_clearance` would give it reason 3 (palm) too; poses not found here get the full check.
+    """
+    if len(poses) == 0 or len(obstacles) == 0:
+        return np.zeros(len(poses), bool)
+    radius = gripper.finger_width / 2 - _SURE_MARGIN
+    lateral = gripper.max_opening / 2 + gripper.finger_thickness - radius - _SURE_MARGIN
+    depth = gripper.finger_length / 2 + gripper.palm_clearance + _SURE_MARGIN + radius
+    tree = cKDTree(obstacles)
+    x, z, center = poses[:, :3, 0], poses[:, :3, 2], poses[:, :3, 3]
+    blocked = np.zeros(len(poses), bool)
+    for side in (-1.0, 1.0):
+        offset = np.clip(side * widths / 2, -lateral, lateral)
+        ball = center + offset[:, None] * x - depth * z
+        distance, _ = tree.query(ball, distance_upper_bound=radius)
+        blocked |= distance <= radius
+    return blocked
+
+
 def hand_corners(poses: np.ndarray, gripper: Gripper) -> np.ndarray:
     """(k, 16, 3) corners of the palm box and both open plates, object frame."""
     half_open = gripper.max_opening / 2
@@ -170,6 +198,9 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
         reason[test[hit]] = 5
     if config.check_palm:                        # only poses that passed the cheaper tests
         test = np.flatnonzero(reason == 0)
+        blocked = surely_palm_blocked(poses[test], np.repeat(widths, steps)[test], voxels.occupied_centers, gripper)
+        reason[test[blocked]] = 3
+        test = test[~blocked]
         reason[test] = hand_clearance(poses[test], voxels.occupied_centers, gripper)
     return Candidates(poses=poses, widths=np.repeat(widths, steps),
                       areas=areas.reshape(-1, 2), voxel=np.repeat(idx, steps), reason=reason)
