@@ -1,6 +1,6 @@
 """Batch benchmark: objects/hour of `run_batch` on 1 and 2 workers, and on a local Ray when installed.
 
-A fixed set of everyday objects, the paper planner, the table protocol, the best `--top` grasps
+The fixed everyday set (30 objects), the paper planner, the table protocol, the best `--top` grasps
 simulated per object. Each run writes into a fresh temporary folder (nothing resumed); one warm-up
 run first fills the convex-decomposition cache, so every timed run sees the same warm cache, as a
 rerun of a batch does. Wall time includes starting the process pool or Ray. Writes JSON (default
@@ -18,7 +18,10 @@ from pathlib import Path
 from opgrasp.experiments.batch import run_batch
 from opgrasp.experiments.machine import machine_info
 
-OBJECTS = ("tea_box", "soap_bar", "soda_can", "jar", "mug", "bowl", "hammer", "banana")
+# The whole everyday set: 30 objects of varied cost (0-174 grasps, 1-29 convex parts).
+def _objects():
+    from opgrasp.planner.everyday import everyday_names
+    return tuple(everyday_names())
 
 
 def timed(refs, *, workers: int, top: int, ray: bool = False) -> dict:
@@ -34,11 +37,11 @@ def timed(refs, *, workers: int, top: int, ray: bool = False) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--top", type=int, default=10)
+    parser.add_argument("--top", type=int, default=30, help="grasps simulated per object (default 30)")
     parser.add_argument("--repeat", type=int, default=2, help="timed runs per configuration (best kept)")
     parser.add_argument("-o", "--output", default=str(Path(__file__).resolve().parent / "results" / "bench_batch.json"))
     args = parser.parse_args(argv)
-    refs = [(n, f"everyday:{n}") for n in OBJECTS]
+    refs = [(n, f"everyday:{n}") for n in _objects()]
     timed(refs, workers=1, top=args.top)                  # warm-up: coacd cache, imports
     configs = [("workers_1", dict(workers=1)), ("workers_2", dict(workers=2))]
     try:
@@ -57,7 +60,7 @@ def main(argv=None) -> int:
     base = runs["workers_1"]["wall_seconds"]
     for key in runs:
         runs[key]["speedup_vs_1"] = round(base / runs[key]["wall_seconds"], 2)
-    data = {"objects": list(OBJECTS), "planner": "paper", "protocol": "table", "top": args.top,
+    data = {"objects": [n for n, _ in refs], "planner": "paper", "protocol": "table", "top": args.top,
             "repeat": args.repeat, "note": "wall includes pool / Ray start; coacd cache warm; best of repeats",
             "ray": ray_note, "runs": runs, "machine": machine_info()}
     from opgrasp.planner.grasps import write_json_atomic

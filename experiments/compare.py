@@ -105,6 +105,10 @@ def _pct(v) -> str:
     return "–" if v is None else f"{100 * v:.0f} %"
 
 
+def _pct1(v) -> str:
+    return f"{100 * v:.1f} %"
+
+
 def _top1(v) -> str:
     return "–" if v is None else ("yes" if v else "no")
 
@@ -141,14 +145,15 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
         f"(pooled): **{'met' if g['all_grasps_met'] else 'not met'}**.",
         f"- Paper planner top-1 >= {100 * g['top1_goal']:.0f} %: measured {_pct(g['paper_top1'])}: "
         f"**{'met' if g['top1_met'] else 'not met'}**.", "",
-        "## Where the baseline wins", ""]
+        "## Where the baseline wins", "",
+        "Objects where the baseline's rate is higher (baseline vs paper planner; no grasp counts as 0 %).", ""]
     wins = result["baseline_wins"]
     if wins:
         for m in METRICS:
             these = [w for w in wins if w["metric"] == m]
             if these:
                 lines.append(f"- {LABELS[m]}: " + ", ".join(
-                    f"{w['name']} ({_pct(w['antipodal'])} vs {_pct(w['paper'])})" for w in these))
+                    f"{w['name']} ({_pct1(w['antipodal'])} vs {_pct1(w['paper'])})" for w in these))
     else:
         lines.append("- nowhere: on every object the paper planner is at least as good on every metric")
     lines += ["", "## Per object", "",

@@ -198,7 +198,7 @@ def test_compare_states_where_the_baseline_wins_and_the_goals():
     assert g["all_grasps_points_pooled"] == pytest.approx(100 * (0.9 - (40 + 12) / 110), abs=0.1)
     assert g["all_grasps_met"]
     text = compare_markdown(result)
-    assert "| paper | 1/2 |" in text and "b (100 % vs 0 %)" in text
+    assert "| paper | 1/2 |" in text and "b (100.0 % vs 0.0 %)" in text
 
 
 def test_compare_cli_writes_report_json_and_figure(tmp_path, capsys):
