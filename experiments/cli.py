@@ -66,10 +66,32 @@ def _from_pose(text):
     return pose
 
 
+def _check_sim_args(args) -> None:
+    """Simulation flags, checked before anything is planned or written."""
+    if getattr(args, "top", None) is not None and args.top < 1:
+        raise OpgraspError("--top must be >= 1")
+    if getattr(args, "workers", 1) < 1:
+        raise OpgraspError("--workers must be >= 1")
+
+
+def _planner_config(args):
+    from opgrasp.planner.config import PlannerConfig
+    return dataclasses.replace(PlannerConfig(), voxel_size=args.voxel_mm / 1000,
+                               rotation_step=args.rotation_step_deg * DEG,
+                               min_contact_area_frac=args.min_contact_area,
+                               support_plane=None if args.support_plane == "auto" else _support_plane(args.support_plane),
+                               approach_cone=_approach_cone(args.approach_cone))
+
+
 def _plan(args):
-    from opgrasp.planner.config import PlannerConfig, SamplingConfig
+    from opgrasp.planner.config import SamplingConfig
     from opgrasp.planner.pipeline import plan
 
+    if args.seed < 0:
+        raise OpgraspError(f"--seed must be >= 0, got {args.seed}")
+    for name in ("normal_noise_deg", "position_noise_mm", "voxel_mm", "rotation_step_deg", "min_contact_area"):
+        if not math.isfinite(getattr(args, name)):
+            raise OpgraspError(f"--{name.replace('_', '-')} must be a finite number")
     for name in ("normal_noise_deg", "position_noise_mm", "voxel_mm", "rotation_step_deg"):
         if getattr(args, name) < 0 or (name in ("voxel_mm", "rotation_step_deg") and getattr(args, name) == 0):
             raise OpgraspError(f"--{name.replace('_', '-')} must be {'> 0' if name in ('voxel_mm', 'rotation_step_deg') else '>= 0'}")
@@ -86,11 +108,7 @@ def _plan(args):
     if args.cloud:
         from opgrasp.planner.normals import estimate_normals, load_raw_cloud
         cloud = estimate_normals(load_raw_cloud(args.cloud, scale=args.scale), k=args.normal_k, viewpoint=args.viewpoint)
-    config = dataclasses.replace(PlannerConfig(), voxel_size=args.voxel_mm / 1000,
-                                 rotation_step=args.rotation_step_deg * DEG,
-                                 min_contact_area_frac=args.min_contact_area,
-                                 support_plane=None if args.support_plane == "auto" else _support_plane(args.support_plane),
-                                 approach_cone=_approach_cone(args.approach_cone))
+    config = _planner_config(args)
     job = plan(args.object, mesh=args.mesh, points=args.points, cloud=cloud, scale=args.scale, gripper=args.gripper,
                config=config, sampling=sampling, seed=args.seed, from_pose=_from_pose(args.from_pose),
                keep_rejected=args.keep_rejected, support_below=args.support_plane == "auto")
@@ -160,6 +178,8 @@ def print_plan_summary(job, out=None) -> None:
 
 
 def cmd_plan(args):
+    if Path(args.output).is_dir():
+        raise OpgraspError(f"{args.output} is a folder; give a file name to -o")
     job = _plan(args)
     job.write(args.output)
     print_plan_summary(job, args.output)
@@ -196,12 +216,11 @@ def cmd_simulate(args):
 
 def _simulate_file(simulate_file, grasps_path, args):
     from opgrasp.planner.grasps import read_grasp_file
+    _check_sim_args(args)
+    if Path(args.output).is_dir():
+        raise OpgraspError(f"{args.output} is a folder; give a file name to -o")
     _, grasps = read_grasp_file(grasps_path)
     total = len(grasps) if args.top is None else min(args.top, len(grasps))
-    if args.top is not None and args.top < 1:
-        raise OpgraspError("--top must be >= 1")
-    if args.workers < 1:
-        raise OpgraspError("--workers must be >= 1")
     bar = _progress(total, f"simulating ({args.protocol})")
     try:
         return simulate_file(grasps_path, protocol=args.protocol, top=args.top, workers=args.workers,
@@ -217,14 +236,16 @@ def _default_results_path(grasps_path: str) -> str:
 
 def cmd_run(args):
     from opgrasp.sim import simulate_file
+    _check_sim_args(args)
     if args.view_from == "camera":
         job = _camera_plan(args)
     else:
         job = _plan(args)
+    if len(job.grasps) == 0:
+        print_plan_summary(job)
+        raise OpgraspError("no grasp candidate to simulate; try a smaller --min-contact-area or another object")
     job.write(args.output)
     print_plan_summary(job, args.output)
-    if len(job.grasps) == 0:
-        raise OpgraspError("no grasp candidate to simulate; try a smaller --min-contact-area or another object")
     results = _simulate_file(simulate_file, args.output, argparse.Namespace(
         protocol=args.protocol, top=args.top, workers=args.workers, output=args.results or _default_results_path(args.output)))
     print_sim_summary(results, args.results or _default_results_path(args.output))
@@ -236,20 +257,25 @@ def _camera_plan(args):
     import dataclasses as dc
 
     from opgrasp.experiments.camera_cli import partial_view_plan
-    from opgrasp.planner.config import PlannerConfig
     from opgrasp.planner.objects import load_builtin, load_mesh
     if not (args.object or args.mesh):
         raise OpgraspError("--view-from camera needs the true object: --object NAME or --mesh PATH")
     if args.views < 1:
         raise OpgraspError("--views must be >= 1")
+    ignored = [flag for flag, given in (("--from-pose", args.from_pose), ("--keep-rejected", args.keep_rejected),
+                                         ("--points-count", args.points_count)) if given]
+    if ignored:
+        raise OpgraspError(f"{', '.join(ignored)} cannot be used with --view-from camera (the cameras give the points)")
     obj = load_builtin(args.object) if args.object else load_mesh(args.mesh, scale=args.scale)
-    config = dc.replace(PlannerConfig(), voxel_size=args.voxel_mm / 1000, rotation_step=args.rotation_step_deg * DEG,
-                        min_contact_area_frac=args.min_contact_area)
+    config = _planner_config(args)
+    if args.support_plane == "auto":
+        config = dc.replace(config, support_plane=(0.0, 0.0, 1.0, float(obj.mesh.bounds[0, 2])))
     return partial_view_plan(obj, views=args.views, seed=args.seed, gripper=args.gripper, planner_config=config)
 
 
 def cmd_demo(args):
     from opgrasp.experiments.demo import run_demo
+    _check_sim_args(args)
     run_demo(Path(args.output), top=args.top, workers=args.workers, seed=args.seed, protocol=args.protocol)
     return 0
 
@@ -347,12 +373,25 @@ def _register(sub, module: str) -> None:
     mod.add_parser(sub)
 
 
+def _bar_open() -> bool:
+    """Whether a progress bar may still own the terminal line (so the error starts a new one)."""
+    try:
+        from tqdm import tqdm
+        return bool(getattr(tqdm, "_instances", None))
+    except ImportError:
+        return False
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except OpgraspError as exc:
-        print(f"opgrasp: error: {exc}", file=sys.stderr)
+        print(f"\nopgrasp: error: {exc}" if _bar_open() else f"opgrasp: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:      # a file system refusal (permissions, full disk): still one line
+        print(f"opgrasp: error: {exc.strerror or exc}: {exc.filename or ''}; check the path and permissions",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("opgrasp: interrupted", file=sys.stderr)

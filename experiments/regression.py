@@ -1,8 +1,8 @@
 """The fixed, seeded lift-success subset that CI keeps as a regression (tests/test_regression.py).
 
 For each object: plan with the paper's noise (seed 0), simulate the best `top` accepted grasps and
-`rejected` poses that the area test rejected but that clear the hand (seeded sample), under each
-protocol. Returns success rates; `tests/baselines.json` stores the accepted baseline.
+`rejected` poses that the area test rejected but that clear the hand, and under `table` the table
+too (seeded sample), under each protocol. Returns success rates; `tests/baselines.json` stores the accepted baseline.
 """
 from __future__ import annotations
 
@@ -10,17 +10,23 @@ import numpy as np
 
 from opgrasp.planner.objects import load_builtin
 from opgrasp.planner.pipeline import plan
-from opgrasp.planner.search import hand_clearance
+from opgrasp.planner.search import hand_clearance, support_violations
 
 OBJECTS = ("box", "cylinder")
 PROTOCOLS = ("table", "float")
 
 
-def rejected_clear(job, count: int, seed: int) -> np.ndarray:
-    """Indices of up to `count` area-rejected poses whose hand clears the object (seeded)."""
+TABLE = (0.0, 0.0, 1.0, 0.0)   # the builtins rest on z = 0
+
+
+def rejected_clear(job, count: int, seed: int, table: bool = False) -> np.ndarray:
+    """Indices of up to `count` area-rejected poses whose hand clears the object (and, with
+    `table`, the table under it), seeded: the contact area is the only test they fail."""
     g = job.grasps
     idx = np.flatnonzero(np.array([r == "area" for r in g.reasons]))
     idx = idx[hand_clearance(g.poses[idx], job.result.voxels.occupied_centers, job.gripper) == 0]
+    if table:
+        idx = idx[~support_violations(g.poses[idx], job.gripper, TABLE, job.config.support_margin)]
     rng = np.random.default_rng(seed)
     return np.sort(rng.choice(idx, min(count, len(idx)), replace=False))
 
@@ -31,10 +37,10 @@ def regression_rates(top: int = 16, rejected: int = 16, seed: int = 0, workers: 
     for name in OBJECTS:
         job = plan(name, seed=seed, keep_rejected=True)
         n_acc = int(job.grasps.accepted.sum())
-        sets = {"accepted": job.grasps.subset(np.arange(min(top, n_acc))),
-                "rejected": job.grasps.subset(rejected_clear(job, rejected, seed))}
         obj = load_builtin(name)
         for protocol in PROTOCOLS:
+            sets = {"accepted": job.grasps.subset(np.arange(min(top, n_acc))),
+                    "rejected": job.grasps.subset(rejected_clear(job, rejected, seed, table=protocol == "table"))}
             for kind, grasps in sets.items():
                 trials = simulate(grasps, obj, job.gripper, protocol=protocol, workers=workers)
                 out[f"{name}/{protocol}/{kind}"] = {

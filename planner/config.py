@@ -24,6 +24,7 @@ class SamplingConfig:
     position_noise_sigma: float = 0.0025    # m, per axis
 
     def __post_init__(self):
+        _check_finite(self)
         if self.points_count < 1:
             raise OpgraspError(f"points count must be >= 1, got {self.points_count}; pass --points-count N")
         if self.normal_noise_sigma < 0 or self.position_noise_sigma < 0:
@@ -70,6 +71,9 @@ class PlannerConfig:
     seed: int = 0                        # LMedS subsets
 
     def __post_init__(self):
+        _check_finite(self)
+        if self.rotation_step < 1.0 * DEG:
+            raise OpgraspError(f"rotation step must be >= 1 deg, got {self.rotation_step / DEG:g} deg")
         positive = ("theta_bin", "phi_bin", "rho_bin", "voxel_size", "rotation_step",
                     "contact_tolerance", "contact_cell")
         for name in positive:
@@ -82,6 +86,15 @@ class PlannerConfig:
             raise OpgraspError("approach cone must be an axis and a half-angle in (0, 180] deg")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
+
+
+def _check_finite(config) -> None:
+    """Every number of a config must be finite (NaN slips through every '< 0' check)."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            raise OpgraspError(f"setting {f.name} must be a finite number, got {value}")
 
 
 def config_to_dict(config) -> dict:

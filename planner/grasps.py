@@ -66,6 +66,8 @@ class GraspSet:
 def write_json_atomic(path: str | Path, data: dict) -> None:
     """Write JSON to a temporary file beside `path`, then rename: never a half-written file."""
     path = Path(path)
+    if path.is_dir():
+        raise OpgraspError(f"{path} is a folder; give a file name to -o")
     if path.parent and not path.parent.exists():
         raise OpgraspError(f"output folder {path.parent} does not exist; create it or choose another -o")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -95,6 +97,8 @@ def grasps_to_list(grasps: GraspSet) -> list[dict]:
 
 
 def grasps_from_list(rows: list[dict]) -> GraspSet:
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise OpgraspError("'grasps' must be a list of grasp objects (pose, width, contact_area); re-plan")
     if not rows:
         return GraspSet.empty()
     try:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -51,6 +52,22 @@ def load_gripper(name_or_path: str = "plate") -> Gripper:
     if not path.is_file():
         known = sorted(p.stem for p in _asset_dir().glob("*.json"))
         raise OpgraspError(f"gripper '{name_or_path}' not found; use one of {known} or a JSON path")
-    data = json.loads(path.read_text())
-    known = {f.name for f in fields(Gripper)}
-    return Gripper(**{k: v for k, v in data.items() if k in known})
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise OpgraspError(f"gripper file {path} is not readable JSON ({exc}); see assets/grippers/plate.json")
+    if not isinstance(data, dict):
+        raise OpgraspError(f"gripper file {path} must hold an object of dimensions; see assets/grippers/plate.json")
+    return gripper_from_dict(data, origin=str(path))
+
+
+def gripper_from_dict(data: dict, origin: str = "grasp file") -> Gripper:
+    """A Gripper from a dict of its fields (unknown keys ignored, missing ones default)."""
+    if not isinstance(data, dict):
+        raise OpgraspError(f"{origin}: the gripper must be an object of dimensions; re-plan")
+    known = {f.name: f for f in fields(Gripper)}
+    kwargs = {k: v for k, v in data.items() if k in known}
+    for k, v in kwargs.items():
+        if k != "name" and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+            raise OpgraspError(f"{origin}: gripper {k} must be a finite number of SI units, got {v!r}")
+    return Gripper(**kwargs)

@@ -129,7 +129,7 @@ def load_mesh(path: str | Path, *, scale: float | None = None,
         hint = "--scale 0.001" if scale is None else "a smaller --scale"
         raise OpgraspError(f"mesh {path} is {extent:g} m across, which looks like millimetres; "
                            f"pass {hint} to convert it to metres")
-    source = str(path)
+    source = str(path.resolve())   # absolute: the grasp file finds its object from any folder
     return ObjectModel(name=path.stem, source=source, mesh=mesh, density=density,
                        scale=1.0 if scale is None else float(scale))
 

@@ -13,6 +13,7 @@ from opgrasp.planner.config import PlannerConfig, config_to_dict
 from opgrasp.planner.grasps import GraspSet
 from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import LABEL_NAMES, HoughResult, classify_shapes
+from opgrasp.planner.objects import MAX_EXTENT_M
 from opgrasp.planner.opposing import Opposing, find_opposing
 from opgrasp.planner.rank import score_grasps
 from opgrasp.planner.search import REASONS, Candidates, search_candidates
@@ -45,7 +46,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     if len(cloud) < MIN_POINTS:
         raise OpgraspError(f"the cloud has {len(cloud)} points; the planner needs at least {MIN_POINTS}")
     extent = float(np.ptp(cloud.points, axis=0).max())
-    if extent > 2.0:
+    if extent > MAX_EXTENT_M:
         raise OpgraspError(f"the cloud is {extent:g} m across, which looks like millimetres; "
                            "scale the points to metres (or use --scale with --mesh)")
     seconds = {}
@@ -88,10 +89,6 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     }
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
                       candidates=cands, stats=stats)
-
-
-def planner_settings(config: PlannerConfig) -> dict:
-    return config_to_dict(config)
 
 
 @dataclass(frozen=True)
@@ -155,6 +152,7 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
     config = dataclasses.replace(config, seed=seed)
     sampling_info = None
     com = None
+    model = None
     if object is not None or mesh is not None:
         model = load_builtin(object) if object is not None else load_mesh(mesh, scale=scale)
         if sampling is None:
@@ -169,7 +167,10 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
     else:
         object_info = {"name": "cloud", "source": "cloud", "frame": "object"}
     if support_below:
-        config = dataclasses.replace(config, support_plane=(0.0, 0.0, 1.0, float(cloud.points[:, 2].min())))
+        # The model's own base when there is one; for measured points a low percentile, since the
+        # lowest noisy point lies several sigma below the real support.
+        base = float(model.mesh.bounds[0, 2]) if model is not None else float(np.percentile(cloud.points[:, 2], 0.5))
+        config = dataclasses.replace(config, support_plane=(0.0, 0.0, 1.0, base))
     result = plan_cloud(cloud, gripper, config, center_of_mass=com, from_pose=from_pose,
                         keep_rejected=keep_rejected)
     if result.stats["voxels_pruned"] == 0:

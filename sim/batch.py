@@ -44,6 +44,19 @@ def _run_chunk(items):
     return [(i, trial_result(scene, pose)) for i, pose in items]
 
 
+def check_poses(poses: np.ndarray) -> None:
+    """Refuse a batch with any non-rigid or non-finite pose before a trial runs."""
+    rot = poses[:, :3, :3]
+    bad = ~np.isfinite(poses).all(axis=(1, 2))
+    with np.errstate(invalid="ignore"):
+        ortho = np.abs(np.einsum("kji,kjl->kil", rot, rot) - np.eye(3)).max(axis=(1, 2)) > 1e-5
+        bad |= ortho | (np.linalg.det(np.nan_to_num(rot)) < 0)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise OpgraspError(f"{int(bad.sum())} grasp poses are not rigid 4x4 transforms (first: index {first}); "
+                           "re-plan or fix the grasp file")
+
+
 def simulate(grasps, obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table",
              top: int | None = None, workers: int = 1, progress=None) -> list[dict]:
     """Simulate the first `top` grasps of `grasps` (a GraspSet, file order) on `obj`.
@@ -63,6 +76,7 @@ def simulate(grasps, obj, gripper, physics: PhysicsConfig | None = None, protoco
     n = len(poses)
     if n == 0:
         return []
+    check_poses(poses)
     workers = min(int(workers), n)
     items = list(enumerate(poses))
     results: list = [None] * n

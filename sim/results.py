@@ -8,7 +8,7 @@ from pathlib import Path
 
 from opgrasp.errors import OpgraspError
 from opgrasp.planner.grasps import read_grasp_file, write_json_atomic
-from opgrasp.planner.gripper import Gripper
+from opgrasp.planner.gripper import gripper_from_dict  # noqa: F401  (re-exported)
 from opgrasp.planner.objects import load_object
 
 from .batch import simulate
@@ -18,19 +18,18 @@ from .outcome import OUTCOMES
 RESULTS_FORMAT = "opgrasp.results/1"
 
 
-def gripper_from_dict(data: dict) -> Gripper:
-    """The grasp file's `gripper` dict as a Gripper (unknown keys ignored, missing ones default)."""
-    if not isinstance(data, dict):
-        raise OpgraspError("grasp file 'gripper' must be an object of gripper dimensions; re-plan")
-    known = {f.name for f in dataclasses.fields(Gripper)}
-    return Gripper(**{k: v for k, v in data.items() if k in known})
+def object_from_info(info: dict, base=None):
+    """The grasp file's `object` dict back to an ObjectModel (source, scale, density).
 
-
-def object_from_info(info: dict):
-    """The grasp file's `object` dict back to an ObjectModel (source, scale, density)."""
+    A relative mesh path (files written before sources were absolute) is also looked up beside
+    the grasp file, `base` being that file's folder.
+    """
     if not isinstance(info, dict) or "source" not in info:
         raise OpgraspError("grasp file 'object' lacks 'source' (builtin:NAME or a mesh path); re-plan")
-    obj = load_object(str(info["source"]), scale=info.get("scale"))
+    source = str(info["source"])
+    if base is not None and ":" not in source and not Path(source).is_absolute() and not Path(source).exists():
+        source = str(Path(base) / source)
+    obj = load_object(source, scale=info.get("scale"))
     if "density" in info and float(info["density"]) != obj.density:
         obj = dataclasses.replace(obj, density=float(info["density"]))
     return obj
@@ -50,7 +49,9 @@ def simulate_file(grasps_path, *, protocol: str = "table", top: int | None = Non
     Same inputs give an identical file except the wall-clock `timing` block.
     """
     data, grasps = read_grasp_file(grasps_path)
-    obj = object_from_info(data["object"])
+    if len(grasps) == 0:
+        raise OpgraspError(f"{grasps_path} holds no grasps to simulate; re-plan (e.g. a smaller --min-contact-area)")
+    obj = object_from_info(data["object"], base=Path(grasps_path).parent)
     gripper = gripper_from_dict(data["gripper"])
     physics = resolve(physics, gripper)
     if out_path is not None and not Path(out_path).parent.exists():

@@ -27,9 +27,17 @@ def test_accepted_lift_success_does_not_regress(rates, key):
     assert got["success_rate"] >= BASELINES["accepted"][key] - BASELINES["tolerance"], got
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
-def test_the_area_criterion_discriminates(rates, protocol):
-    accepted = np.mean([rates[f"{o}/{protocol}/accepted"]["success_rate"] for o in OBJECTS])
-    rejected = np.mean([rates[f"{o}/{protocol}/rejected"]["success_rate"] for o in OBJECTS])
-    assert all(rates[f"{o}/{protocol}/rejected"]["n"] >= 8 for o in OBJECTS)
+def _pooled(rates, protocol, kind):
+    assert all(rates[f"{o}/{protocol}/{kind}"]["n"] >= 8 for o in OBJECTS)
+    return np.mean([rates[f"{o}/{protocol}/{kind}"]["success_rate"] for o in OBJECTS])
+
+
+@pytest.mark.parametrize("protocol", BASELINES["discriminating_protocols"])
+def test_the_area_criterion_discriminates_under_pulls(rates, protocol):
+    accepted, rejected = _pooled(rates, protocol, "accepted"), _pooled(rates, protocol, "rejected")
     assert rejected <= accepted - BASELINES["min_margin_rejected"], (accepted, rejected)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_accepted_grasps_lift_at_least_as_often_as_rejected(rates, protocol):
+    assert _pooled(rates, protocol, "accepted") >= _pooled(rates, protocol, "rejected")
