@@ -57,6 +57,21 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
     return areas[:, back.reshape(-1)]
 
 
+def _query_radius(gripper: Gripper, config: PlannerConfig) -> float:
+    """Radius of the ball around a pad centre that holds every point the pad can touch.
+
+    The definition's ball is half the pad's diagonal plus the tolerance; a point within the
+    tolerance of the plane and on the cell grid is also within the corner of the grid slab,
+    sqrt(grid half-diagonal^2 + tolerance^2), which is smaller: ~15 % fewer pairs, same points.
+    """
+    cell, tol = config.contact_cell, config.contact_tolerance
+    defined = np.hypot(gripper.finger_width, gripper.finger_length) / 2 + tol
+    half_grid = [max(size / 2, np.ceil(size / cell - 1e-9) * cell - size / 2)
+                 for size in (gripper.finger_width, gripper.finger_length)]
+    corner = np.sqrt(half_grid[0] ** 2 + half_grid[1] ** 2 + tol ** 2) * (1 + 1e-9)   # margin for rounding
+    return float(min(defined, corner))
+
+
 def _touching_points(pad_centers, x_axes, sign, e1, e2, points, normals, tree: cKDTree, gripper: Gripper,
                      config: PlannerConfig):
     """(pad, u, v) of every (pad, point) pair where the point touches the pad at some rotation.
@@ -64,8 +79,7 @@ def _touching_points(pad_centers, x_axes, sign, e1, e2, points, normals, tree: c
     u, v : the point's offset from the pad centre along e1, e2 (rotation-invariant). Gathers use
     `np.take` and masks `flatnonzero`: several times faster than fancy or boolean indexing of rows.
     """
-    radius = np.hypot(gripper.finger_width, gripper.finger_length) / 2 + config.contact_tolerance
-    pad, j = ball_pairs(tree, pad_centers, radius)
+    pad, j = ball_pairs(tree, pad_centers, _query_radius(gripper, config))
     x = np.take(x_axes, pad, axis=0)
     rel = np.take(points, j, axis=0) - np.take(pad_centers, pad, axis=0)
     near = np.abs(np.einsum("ij,ij->i", rel, x)) <= config.contact_tolerance
