@@ -216,6 +216,7 @@ def run_paper(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
                         "object": name, "noise": noise, "shape": str(g.shapes[i]),
                         "area_frac": float(g.contact_area[i] / gripper.pad_area),
                         "accepted": bool(g.accepted[i]), "com_distance_m": float(com_d[i]),
+                        "approach_z": float(g.poses[i][2, 2]),
                         "outcome": t[a + i]["outcome"], "success": bool(t[a + i]["success"])})
         report["experiments"][name] = entry
     for protocol in PROTOCOLS:
@@ -273,9 +274,16 @@ def _findings(report: dict, rows_by_protocol: dict, threshold: float) -> list[st
         rows = [r for r in all_rows if r["outcome"] != "collision"]
         if not rows:
             continue
-        if c["collisions"]:
-            out.append(f"[{protocol}] {c['collisions']} of {len(all_rows)} sampled poses hit the table or the object on "
-                       "the way in (mostly approaches from below or beside the support); they are set apart below.")
+        hits = [r for r in all_rows if r["outcome"] == "collision"]
+        if hits:
+            line = f"[{protocol}] {len(hits)} of {len(all_rows)} sampled poses hit "
+            if protocol == "table":
+                upward = sum(r["approach_z"] > -0.1 for r in hits)
+                line += (f"the table or the object on the way in ({upward} of them approach level with or from below "
+                         "the table top)")
+            else:
+                line += "the object on the way in (no table in this protocol)"
+            out.append(line + "; they are set apart below.")
         auc = c["auc_contact_area"]
         out.append(f"[{protocol}] Over {c['n']} simulated poses, contact area predicts lift success with ROC AUC "
                    f"{_fmt(auc)}" + (" (goal 0.9 met)." if auc is not None and auc >= 0.9 else " (below the 0.9 goal)."))
@@ -296,7 +304,10 @@ def _findings(report: dict, rows_by_protocol: dict, threshold: float) -> list[st
                          "criterion rejects many grasps that work")
             out.append(line + ".")
         fails = [r for r in accepted if not r["success"]]
-        if fails:
+        if 0 < len(fails) < 5:
+            out.append(f"[{protocol}] The criterion fails on {len(fails)} of {len(accepted)} accepted poses: too few to "
+                       "name a cause.")
+        elif fails:
             by = Counter((r["object"], r["shape"], r["outcome"]) for r in fails).most_common(3)
             com_fail = np.median([r["com_distance_m"] for r in fails]) * 1000
             com_ok = np.median([r["com_distance_m"] for r in accepted if r["success"]] or [np.nan]) * 1000
