@@ -1,10 +1,17 @@
 """Shared fixtures; `--runslow` enables the long physics runs marked `slow`."""
+import os
+import tempfile
+
 import pytest
 
 from opgrasp.planner.cloud import sample_cloud
 from opgrasp.planner.config import SamplingConfig
 from opgrasp.planner.objects import load_builtin
 from opgrasp.planner.pipeline import plan_cloud
+
+
+# Keep the convex-decomposition cache of test meshes out of the user's home.
+os.environ.setdefault("OPGRASP_CACHE", tempfile.mkdtemp(prefix="opgrasp-test-cache-"))
 
 
 def pytest_addoption(parser):
