@@ -95,21 +95,22 @@ def hough_coordinates(normals: np.ndarray, frame: np.ndarray) -> tuple[np.ndarra
 
 def robust_sigmas(coords: np.ndarray, rng: np.random.Generator, trials: int) -> np.ndarray:
     """Descending robust standard deviations of (n, 3) points (see `robust_fit`)."""
-    return robust_fit(coords, rng, trials)[0]
+    return robust_fit(coords, rng, trials, members=False)[0]
 
 
-def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tuple[np.ndarray, np.ndarray]:
+def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int,
+               members: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Robust sigmas (descending) and members of (n, 3) points: LMedS minimum-volume ellipsoid.
 
     Random 4-point subsets give candidate ellipsoids; the one of least volume at the median
     Mahalanobis distance wins; points beyond the chi-square 97.5 % bound are dropped and the PCA
     is taken over the rest. `members` (n,) bool marks points within the 99.9 % bound of the final
-    fit: the points that belong to the fitted cluster.
+    fit: the points that belong to the fitted cluster (None with `members=False`: sigmas only).
     """
     n = len(coords)
     if n < 8:
         cov = np.cov(coords.T) if n > 1 else np.zeros((3, 3))
-        return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0, None)), np.ones(n, bool)
+        return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0, None)), np.ones(n, bool) if members else None
     sample = coords if n <= 600 else coords[rng.choice(n, 600, replace=False)]
     idx = rng.integers(len(sample), size=(trials, 4))
     subsets = sample[idx]                                     # (t, 4, 3)
@@ -120,16 +121,22 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int) -> tup
     volume = np.linalg.det(covs) * med ** 3
     best = int(np.argmin(volume))
     scale = covs[best] * max(med[best], 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
-    diff = coords - means[best]
-    d2 = np.sum((diff @ np.linalg.inv(scale)) * diff, axis=1)
-    inliers = coords[d2 <= _CHI2_3_975]
+    inliers = np.compress(_quadratic_form(coords, means[best], np.linalg.inv(scale)) <= _CHI2_3_975, coords, axis=0)
     if len(inliers) < 4:
         inliers = coords
     mean, cov = inliers.mean(axis=0), np.cov(inliers.T)
-    eig = np.linalg.eigvalsh(cov)
+    sigmas = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))
+    if not members:
+        return sigmas, None
+    return sigmas, _quadratic_form(coords, mean, np.linalg.inv(cov + 1e-9 * np.eye(3))) <= _CHI2_3_999
+
+
+def _quadratic_form(coords: np.ndarray, mean: np.ndarray, inv: np.ndarray) -> np.ndarray:
+    """(n,) (p - mean)^T inv (p - mean); columns summed in order, as `np.sum(axis=1)` does, without
+    numpy's slow reduction over rows of three."""
     diff = coords - mean
-    d2 = np.sum((diff @ np.linalg.inv(cov + 1e-9 * np.eye(3))) * diff, axis=1)
-    return np.sqrt(np.clip(eig[::-1], 0.0, None)), d2 <= _CHI2_3_999
+    prod = (diff @ inv) * diff
+    return prod[:, 0] + prod[:, 1] + prod[:, 2]
 
 
 def _mahalanobis2(points: np.ndarray, means: np.ndarray, inv: np.ndarray) -> np.ndarray:
@@ -149,10 +156,13 @@ def _mahalanobis2(points: np.ndarray, means: np.ndarray, inv: np.ndarray) -> np.
     return coef @ features.T
 
 
-def _local_coords(normals, rho, config: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Hough coordinates in bin widths, in a frame whose equator holds these normals; and its pole."""
+def _local_coords(normals, rho, config: PlannerConfig, normal_sum=None) -> tuple[np.ndarray, np.ndarray]:
+    """Hough coordinates in bin widths, in a frame whose equator holds these normals; and its pole.
+
+    normal_sum : (3,) `normals.sum(axis=0)` when the caller has it already.
+    """
     frame = _perpendicular_frame(normals)
-    mean = normals.sum(axis=0)
+    mean = normals.sum(axis=0) if normal_sum is None else normal_sum
     # Rotate about the pole so the mean normal sits at phi = 0 (keeps a cluster away from the wrap).
     phi0 = np.arctan2(mean @ frame[1], mean @ frame[0])
     theta, phi = hough_coordinates(normals, frame)
@@ -245,17 +255,22 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
         strong = np.array([int(np.argmax(votes))])
     slot = {tuple(uniq[b]): s for s, b in enumerate(strong)}
 
-    fits = [robust_fit(_local_coords(normals[members[b]], rho[members[b]], config)[0], rng, config.lmeds_trials)
-            for b in strong]
+    # Per-bin normal sums by bincount: it adds in input order, as `normals[members[b]].sum(axis=0)`
+    # does (members are in input order), so the sums are the same, in one pass over the points.
+    normal_sums = np.column_stack([np.bincount(inverse, weights=normals[:, i], minlength=len(uniq))
+                                   for i in range(3)])[strong]
+    bin_normals = [np.take(normals, members[b], axis=0) for b in strong]
+    bin_rho = [np.take(rho, members[b]) for b in strong]
+    local = [_local_coords(bin_normals[s], bin_rho[s], config, normal_sums[s]) for s in range(len(strong))]
+    fits = [robust_fit(coords, rng, config.lmeds_trials) for coords, _ in local]
     sig = np.array([f[0] for f in fits])
     compact = sig[:, 0] <= config.plane_max_sigma
 
     # Merge: compact neighbours whose clusters coincide (one face split by a bin boundary: mean
     # normals and rho within half a bin), curved bins with curved neighbours (a curve or surface
     # crossing bins); never a face with a curved surface.
-    mean_n = np.array([normals[members[b]].sum(axis=0) for b in strong])
-    mean_n /= np.linalg.norm(mean_n, axis=1, keepdims=True)
-    mid_rho = np.array([np.median(rho[members[b]]) for b in strong])
+    mean_n = normal_sums / np.linalg.norm(normal_sums, axis=1, keepdims=True)
+    mid_rho = np.array([np.median(r) for r in bin_rho])
     uf = _UnionFind(len(strong))
     adjacency = []
     for s, b in enumerate(strong):
@@ -272,21 +287,19 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
             elif not compact[s] and not compact[t]:
                 uf.union(s, t)
 
-    def cluster_points(roots_members):
-        return np.concatenate([members[strong[s]] for s in roots_members])
 
     groups = {}
     for s in range(len(strong)):
         groups.setdefault(uf.find(s), []).append(s)
 
     def summarise(slots):
-        if len(slots) == 1:                     # a single bin: reuse its fit
-            idx = members[strong[slots[0]]]
-            return sig[slots[0]], _perpendicular_frame(normals[idx])[2], len(idx)
-        idx = cluster_points(slots)
-        coords, axis = _local_coords(normals[idx], rho[idx], config)
+        if len(slots) == 1:                     # a single bin: reuse its fit and pole
+            return sig[slots[0]], local[slots[0]][1], len(bin_rho[slots[0]])
+        # Bins' points concatenated in slot order, as the cluster's members are listed.
+        coords, axis = _local_coords(np.concatenate([bin_normals[s] for s in slots]),
+                                     np.concatenate([bin_rho[s] for s in slots]), config)
         sigmas = robust_sigmas(coords, rng, config.lmeds_trials)
-        return sigmas, axis, len(idx)
+        return sigmas, axis, len(coords)
 
     summary = {root: summarise(slots) for root, slots in sorted(groups.items())}
     # A short piece of a curve clipped by a bin corner looks compact: join it to the curve when
