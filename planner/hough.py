@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.voxels import group_codes, stable_group_order
+from opgrasp.planner.voxels import group_codes, key_range, stable_group_order
 
 PLANE, CYLINDER, OTHER = 0, 1, 2
 LABEL_NAMES = ("plane", "cylinder", "other")
@@ -240,8 +240,7 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     theta, phi = hough_coordinates(normals, frame)
     keys, n_theta, n_phi = _bin_index(theta, phi, rho, config)
 
-    low = keys.min(axis=0)
-    span = keys.max(axis=0) - low + 1
+    low, span = key_range(keys)
     code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
     uniq_code, inverse, votes = group_codes(code)
     uniq = np.column_stack(np.unravel_index(uniq_code, tuple(span))) + low
