@@ -49,11 +49,12 @@ def _opposed_ball_pairs(c, n, query, radius, max_angle: float) -> tuple[np.ndarr
     bound = r_max * np.hypot(1.0, _NORMAL_WEIGHT)
     pairs = queries.sparse_distance_matrix(voxels, bound, output_type="ndarray")
     a, b = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    opposed = np.einsum("ij,ij->i", n[a], n[b]) <= -np.cos(max_angle)
-    a, b = a[opposed], b[opposed]
-    off = c[b] - query[a]
-    inside = np.einsum("ij,ij->i", off, off) <= radius[a] ** 2
-    return a[inside], b[inside]
+    # Gathers by np.take and masks by flatnonzero: several times faster than fancy/boolean indexing.
+    opposed = np.flatnonzero(np.einsum("ij,ij->i", np.take(n, a, axis=0), np.take(n, b, axis=0)) <= -np.cos(max_angle))
+    a, b = np.take(a, opposed), np.take(b, opposed)
+    off = np.take(c, b, axis=0) - np.take(query, a, axis=0)
+    inside = np.flatnonzero(np.einsum("ij,ij->i", off, off) <= np.take(radius, a) ** 2)
+    return np.take(a, inside), np.take(b, inside)
 
 
 def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> Opposing:
@@ -70,10 +71,11 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     radius = np.hypot(reach / 2, half_w + widen)
     a, b = _opposed_ball_pairs(c, n, c - n * (reach / 2), radius, config.opposing_max_angle)
 
-    d = np.einsum("ij,ij->i", c[a] - c[b], n[a])
-    lateral = (c[b] - c[a]) + d[:, None] * n[a]
-    label = voxels.labels[a]
-    axis = voxels.axes[a] - np.einsum("ij,ij->i", voxels.axes[a], n[a])[:, None] * n[a]
+    c_a, c_b, n_a, axes_a = (np.take(arr, idx, axis=0) for arr, idx in ((c, a), (c, b), (n, a), (voxels.axes, a)))
+    d = np.einsum("ij,ij->i", c_a - c_b, n_a)
+    lateral = (c_b - c_a) + d[:, None] * n_a
+    label = np.take(voxels.labels, a)
+    axis = axes_a - np.einsum("ij,ij->i", axes_a, n_a)[:, None] * n_a
     axis_len = np.linalg.norm(axis, axis=1)
     axis = axis / np.maximum(axis_len, 1e-12)[:, None]
     along = np.abs(np.einsum("ij,ij->i", lateral, axis))
@@ -83,8 +85,8 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     in_region = np.where(label == PLANE, total <= half_w,
                          np.where((label == CYLINDER) & (axis_len > 0.5),
                                   (along <= half_w) & (across <= cone), total <= cone))
-    ok = in_region & (d > config.voxel_size / 2)
-    a, b, d = a[ok], b[ok], d[ok]
+    ok = np.flatnonzero(in_region & (d > config.voxel_size / 2))
+    a, b, d = np.take(a, ok), np.take(b, ok), np.take(d, ok)
     order = np.lexsort((b, d, a))                            # by voxel, nearest first (ties: lower b)
     a, b, d = a[order], b[order], d[order]
     first = np.unique(a, return_index=True)[1]
