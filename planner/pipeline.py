@@ -45,7 +45,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     """
     if len(cloud) < MIN_POINTS:
         raise OpgraspError(f"the cloud has {len(cloud)} points; the planner needs at least {MIN_POINTS}")
-    extent = float(np.ptp(cloud.points, axis=0).max())
+    extent = float(_extents(cloud.points).max())
     if extent > MAX_EXTENT_M:
         raise OpgraspError(f"the cloud is {extent:g} m across, which looks like millimetres; "
                            "scale the points to metres (or use --scale with --mesh)")
@@ -174,9 +174,14 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
     result = plan_cloud(cloud, gripper, config, center_of_mass=com, from_pose=from_pose,
                         keep_rejected=keep_rejected)
     if result.stats["voxels_pruned"] == 0:
-        _check_fits(np.ptp(cloud.points, axis=0), gripper)
+        _check_fits(_extents(cloud.points), gripper)
     return Plan(result=result, object_info=object_info, gripper=gripper, config=config,
                 sampling=sampling_info, seed=seed)
+
+
+def _extents(points: np.ndarray) -> np.ndarray:
+    """(3,) m, `np.ptp(points, axis=0)` column by column (~20x faster on a million rows of three)."""
+    return np.array([np.ptp(points[:, i]) for i in range(points.shape[1])])
 
 
 def _check_fits(extents, gripper: Gripper) -> None:
