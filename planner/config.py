@@ -57,6 +57,10 @@ class PlannerConfig:
     min_contact_area_frac: float = 0.5  # of the pad's area, on both pads (paper: "large enough")
     contact_max_points_per_voxel: int = 12  # thins dense clouds for the contact search only (paper density: ~7)
     check_palm: bool = True             # reject poses whose palm or plates would hit the object
+    # Back-offs, as fractions of finger_length, tried in order for a rejected pose: the hand moves
+    # back along -approach so the contact sits toward the plates' tips (our addition, as GPD does;
+    # it lets a low object on a table be grasped). (0.0,) is the paper's search exactly.
+    backoff: tuple = (0.0, 0.25, 0.45)
     # support plane (nx, ny, nz, d), object frame: the object lies where n . p >= d (e.g. a table
     # under it: (0, 0, 1, 0)); the hand must stay on that side on its way in. None: no support.
     support_plane: tuple | None = None

@@ -83,6 +83,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "poses_searched": len(accepted),
         "candidates": int(accepted.sum()),
         "candidate_voxels": int(len(np.unique(cands.voxel[accepted]))),
+        "candidates_backed_off": int((accepted & (cands.backoff > 0)).sum()),   # the rest: the paper's own poses
         "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS) if name},
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},

@@ -36,6 +36,8 @@ class Candidates:
 
     poses : (k, 4, 4) gripper -> object; widths : (k,) m; areas : (k, 2) m^2
     voxel : (k,) int, index into the VoxelGrid; reason : (k,) int, index into REASONS (0 = accepted)
+    backoff : (k,) float, m, how far the accepted hand was moved back along -approach (0: the
+        paper's pose, pads centred on the contact)
     """
 
     poses: np.ndarray
@@ -43,6 +45,7 @@ class Candidates:
     areas: np.ndarray
     voxel: np.ndarray
     reason: np.ndarray
+    backoff: np.ndarray
 
     @property
     def accepted(self) -> np.ndarray:
@@ -158,10 +161,62 @@ def support_violations(poses: np.ndarray, gripper: Gripper, plane, margin: float
     return below | from_below
 
 
+def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: PlannerConfig) -> np.ndarray:
+    """Apply the cone, support and clearance tests, cheapest first, to poses whose `reason` is 0."""
+    reason = reason.copy()
+    if config.approach_cone is not None:
+        axis = np.asarray(config.approach_cone[:3], dtype=float)
+        axis /= np.linalg.norm(axis)
+        outside = poses[:, :3, 2] @ axis < np.cos(config.approach_cone[3])
+        reason = np.where((reason == 0) & outside, 6, reason)
+    if config.support_plane is not None:
+        test = np.flatnonzero(reason == 0)
+        hit = support_violations(poses[test], gripper, config.support_plane, config.support_margin)
+        reason[test[hit]] = 5
+    if config.check_palm:
+        test = np.flatnonzero(reason == 0)
+        blocked = surely_palm_blocked(poses[test], widths[test], obstacles, gripper)
+        reason[test[blocked]] = 3
+        test = test[~blocked]
+        reason[test] = hand_clearance(poses[test], obstacles, gripper)
+    return reason
+
+
+def _back_off(poses, widths, areas, reason, backoff, points, normals, tree, obstacles,
+              gripper: Gripper, config: PlannerConfig):
+    """Retry rejected poses with the hand backed off along -approach (the contact then sits
+    toward the plates' tips, as GPD does): per pose the first offset at which every test passes.
+
+    Only rejections an offset can change are retried (area, palm, plate, support; not width or
+    cone). Support and clearance run first, so the contact area is only computed for the few
+    shifted poses that clear.
+    """
+    threshold = config.min_contact_area_frac * gripper.pad_area
+    for frac in config.backoff:
+        if frac <= 0:
+            continue
+        retry = np.flatnonzero(np.isin(reason, (1, 3, 4, 5)))
+        if len(retry) == 0:
+            break
+        shifted = poses[retry].copy()
+        shifted[:, :3, 3] -= frac * gripper.finger_length * shifted[:, :3, 2]
+        ok = _pose_tests(shifted, widths[retry], np.zeros(len(retry), np.int64), obstacles, gripper, config) == 0
+        retry, shifted = retry[ok], shifted[ok]
+        if len(retry) == 0:
+            continue
+        z, x = shifted[:, :3, 2], shifted[:, :3, 0]
+        new_areas = pad_contact_areas(shifted[:, :3, 3], x, widths[retry], z, np.cross(x, z), np.zeros(1),
+                                      points, normals, tree, gripper, config)[:, 0]
+        good = new_areas.min(axis=1) >= threshold
+        retry = retry[good]
+        poses[retry], areas[retry], reason[retry] = shifted[good], new_areas[good], 0
+        backoff[retry] = frac * gripper.finger_length
+
+
 def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
                       gripper: Gripper, config: PlannerConfig = PlannerConfig(),
                       tree: cKDTree | None = None) -> Candidates:
-    """Evaluate every rotation of the hand about every kept voxel's normal."""
+    """Evaluate every rotation of the hand about every kept voxel's normal (then back-offs)."""
     idx = np.flatnonzero(opposing.keep)
     steps = max(int(round(2 * np.pi / config.rotation_step)), 1)
     angles = np.arange(steps) * (2 * np.pi / steps)
@@ -187,20 +242,10 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     poses[..., :3, 3] = centers[:, None, :]
     poses[..., 3, 3] = 1.0
     poses = poses.reshape(-1, 4, 4)
-    if config.approach_cone is not None:
-        axis = np.asarray(config.approach_cone[:3], dtype=float)
-        axis /= np.linalg.norm(axis)
-        outside = poses[:, :3, 2] @ axis < np.cos(config.approach_cone[3])
-        reason = np.where((reason == 0) & outside, 6, reason)
-    if config.support_plane is not None:
-        test = np.flatnonzero(reason == 0)
-        hit = support_violations(poses[test], gripper, config.support_plane, config.support_margin)
-        reason[test[hit]] = 5
-    if config.check_palm:                        # only poses that passed the cheaper tests
-        test = np.flatnonzero(reason == 0)
-        blocked = surely_palm_blocked(poses[test], np.repeat(widths, steps)[test], voxels.occupied_centers, gripper)
-        reason[test[blocked]] = 3
-        test = test[~blocked]
-        reason[test] = hand_clearance(poses[test], voxels.occupied_centers, gripper)
-    return Candidates(poses=poses, widths=np.repeat(widths, steps),
-                      areas=areas.reshape(-1, 2), voxel=np.repeat(idx, steps), reason=reason)
+    all_widths, areas = np.repeat(widths, steps), areas.reshape(-1, 2)
+    reason = _pose_tests(poses, all_widths, reason, voxels.occupied_centers, gripper, config)
+    backoff = np.zeros(len(poses))
+    _back_off(poses, all_widths, areas, reason, backoff, points, normals, tree, voxels.occupied_centers,
+              gripper, config)
+    return Candidates(poses=poses, widths=all_widths, areas=areas, voxel=np.repeat(idx, steps), reason=reason,
+                      backoff=backoff)

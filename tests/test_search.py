@@ -1,11 +1,13 @@
 """Candidate search (5.2), contact area and ranking on the builtin objects: known geometry, known answers."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from opgrasp.planner.cloud import OrientedCloud, sample_cloud
 from opgrasp.planner.config import PlannerConfig, SamplingConfig
 from opgrasp.planner.gripper import Gripper
-from opgrasp.planner.objects import object_from_parts
+from opgrasp.planner.objects import load_builtin, object_from_parts
 from opgrasp.planner.pipeline import plan_cloud
 
 GRIPPER = Gripper()
@@ -89,10 +91,37 @@ def test_sphere_reads_clearly_less_contact_than_a_box_face(paper_plans):
     assert on_face - on_sphere > 0.25 * GRIPPER.pad_area
 
 
-def test_sphere_gets_no_candidate_because_the_palm_would_hit_it(paper_plans):
+def test_paper_search_gives_the_sphere_no_candidate_because_the_palm_would_hit_it():
     # every sphere grasp closes through the centre, so the 8 cm ball reaches past the 5 cm pads
-    _, res = paper_plans("sphere")
+    obj = load_builtin("sphere")
+    cloud = sample_cloud(obj.mesh, SamplingConfig(points_count=8400), seed=0)
+    res = plan_cloud(cloud, config=PlannerConfig(backoff=(0.0,)))
     assert len(res.grasps) == 0 and res.stats["rejected"]["palm"] > 0
+
+
+def test_backing_off_grasps_the_sphere_with_the_plate_tips(paper_plans):
+    _, res = paper_plans("sphere")
+    g = res.grasps
+    assert len(g) > 0 and res.stats["candidates_backed_off"] == len(g)
+    # the centre of the ball lies ahead of the pad centre along the approach: contact near the tips
+    ahead = np.einsum("ij,ij->i", np.array([0, 0, 0.04]) - g.poses[:, :3, 3], g.poses[:, :3, 2])
+    assert (ahead >= 0.25 * GRIPPER.finger_length - 0.003).all()     # 3 mm: the voxel's noise
+
+
+def test_backing_off_adds_grasps_on_a_low_box_on_a_table_and_plates_stay_above_it():
+    from opgrasp.planner.search import hand_corners
+    obj = object_from_parts("tray", [{"type": "box", "size": [0.07, 0.12, 0.03], "pos": [0, 0, 0.015]}])
+    cloud = sample_cloud(obj.mesh, SamplingConfig(points_count=6000), seed=0)
+    table = PlannerConfig(support_plane=(0.0, 0.0, 1.0, 0.0))
+    paper = plan_cloud(cloud, config=replace(table, backoff=(0.0,)), center_of_mass=obj.center_of_mass)
+    ours = plan_cloud(cloud, config=table, center_of_mass=obj.center_of_mass)
+    # the paper's poses centre the 5 cm plates on contacts 0-3 cm high: only side approaches with
+    # the plate's 2.5 cm side upright fit; backing off adds approaches from above
+    assert len(ours.grasps) >= len(paper.grasps) + 10
+    assert ours.stats["candidates_backed_off"] >= 10
+    assert (ours.grasps.poses[:, 2, 2] < -0.9).sum() > 0 == (paper.grasps.poses[:, 2, 2] < -0.9).sum()
+    corners = hand_corners(ours.grasps.poses, GRIPPER)
+    assert (corners[:, :, 2] >= table.support_margin - 1e-9).all()
 
 
 def test_contact_area_of_a_flat_face_is_nearly_the_whole_pad(paper_plans):
