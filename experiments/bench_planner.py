@@ -18,7 +18,7 @@ from pathlib import Path
 
 from opgrasp.experiments.machine import machine_info
 from opgrasp.planner.cloud import sample_cloud
-from opgrasp.planner.config import SamplingConfig
+from opgrasp.planner.config import PlannerConfig, SamplingConfig
 from opgrasp.planner.objects import load_builtin
 from opgrasp.planner.pipeline import plan_cloud
 
@@ -28,9 +28,14 @@ def bench(repeat: int = 5, sizes=(10_000, 100_000, 1_000_000)) -> dict:
     cloud = sample_cloud(box.mesh, SamplingConfig(points_count=8400), seed=0)
     runs = [plan_cloud(cloud, center_of_mass=box.center_of_mass) for _ in range(repeat)]
     best = min(runs, key=lambda r: r.stats["seconds"]["total"])
-    out = {"box_8400": {"seconds": best.stats["seconds"],
-                        "counts": {k: best.stats[k] for k in ("points", "voxels_occupied", "voxels",
-                                                             "voxels_pruned", "candidates")}},
+    paper_runs = [plan_cloud(cloud, config=PlannerConfig(backoff=(0.0,)), center_of_mass=box.center_of_mass)
+                  for _ in range(repeat)]
+    paper = min(paper_runs, key=lambda r: r.stats["seconds"]["total"])
+    counts = ("points", "voxels_occupied", "voxels", "voxels_pruned", "candidates")
+    out = {"box_8400": {"seconds": best.stats["seconds"], "counts": {k: best.stats[k] for k in counts}},
+           "box_8400_paper_search": {"note": "backoff=(0.0,): the paper's search alone, no back-off retries",
+                                     "seconds": paper.stats["seconds"],
+                                     "counts": {k: paper.stats[k] for k in counts}},
            "end_to_end": []}
     for n in sizes:
         c = sample_cloud(box.mesh, SamplingConfig(points_count=n), seed=0)
@@ -57,8 +62,9 @@ def main(argv=None):
     result = bench(args.repeat)
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=1) + "\n")
-    s = result["box_8400"]["seconds"]
-    print("box 8400 points: " + ", ".join(f"{k} {v * 1000:.1f} ms" for k, v in s.items()))
+    for key in ("box_8400", "box_8400_paper_search"):
+        s = result[key]["seconds"]
+        print(f"{key}: " + ", ".join(f"{k} {v * 1000:.1f} ms" for k, v in s.items()))
     for row in result["end_to_end"]:
         print(f"{row['points']:>9d} points: {row['seconds'] * 1000:8.1f} ms")
     print(f"wrote {args.output}")
