@@ -47,8 +47,9 @@ PAPER = {
 WHY = {
     "voxels_occupied": "object sizes are not in the paper; ours are chosen to give this order (assets/objects)",
     "voxels_pruned": "depends on the box's proportions and the hand's opening, neither given in the paper",
-    "candidates": "we also reject poses whose palm or plates would hit the object (the paper does not check); "
-                  "'area-passing' counts poses before that check",
+    "candidates": "we also reject poses whose palm or plates would hit the object (the paper does not check; "
+                  "'area-passing' counts poses before that check), and add poses with the hand backed off along "
+                  "the approach so the contact sits toward the plate tips",
     "bins": "more bins than faces in the paper come from bin boundaries; our merge step joins split faces, "
             "and our Hough frame puts faces at bin centres",
     "sigma": "our sigmas are in bin widths (45 deg, 45 deg, 30 mm), robust (LMedS); the paper's units are not given",
@@ -110,6 +111,11 @@ def _criterion_stats(rows: list[dict], threshold: float) -> dict:
            "best_threshold": crit.best_precision_threshold(area, ok, MIN_RECALL),
            "bins": crit.binned_success(area, ok, AREA_BINS)}
     return out
+
+
+def _paper_search(stats: dict) -> int:
+    """Candidates the paper's search finds by itself (pads centred on the contact, no back-off)."""
+    return int(stats["candidates"] - stats.get("candidates_backed_off", 0))
 
 
 def _fmt(v, digits=2):
@@ -371,11 +377,14 @@ def render_markdown(r: dict) -> str:
           f"| box: oriented points | {pb['points']} | {b['points']} | same |",
           f"| box: occupied 10 mm voxels | ~{pb['voxels_occupied']} | {b['voxels_occupied']} | {WHY['voxels_occupied']} |",
           f"| box: voxels after pruning | ~{pb['voxels_pruned']} | {b['voxels_pruned']} | {WHY['voxels_pruned']} |",
-          f"| box: candidates | {pb['candidates']} | {b['candidates']} (area-passing {r['experiments']['box']['area_passing']}) | {WHY['candidates']} |"]
+          f"| box: candidates | {pb['candidates']} | {_paper_search(b)} by the paper's search, +{b.get('candidates_backed_off', 0)} "
+          f"backed off (area-passing {r['experiments']['box']['area_passing']}) | {WHY['candidates']} |"]
     for name in ("box-quadric", "stacked-cylinders"):
         e = r["experiments"][name]
-        L.append(f"| {name}: candidates | {PAPER[name]['candidates']} ({PAPER[name]['note']}) | {e['stats']['candidates']} "
-                 f"(area-passing {e['area_passing']}; {PAPER[name]['note']}: checked by tests) | {WHY['candidates']} |")
+        st = e["stats"]
+        L.append(f"| {name}: candidates | {PAPER[name]['candidates']} ({PAPER[name]['note']}) | {_paper_search(st)} by the "
+                 f"paper's search, +{st.get('candidates_backed_off', 0)} backed off ({PAPER[name]['note']}: checked by tests) | "
+                 f"{WHY['candidates']} |")
     L += ["", "## Stage timings", "", f"Paper: Pentium 4 2.8 GHz. Ours: {m.get('cpu')}, one process. {WHY['seconds']}.", "",
           "| stage | paper | ours |", "|---|---|---|"]
     s = b["seconds"]
