@@ -57,6 +57,7 @@ class PlannerConfig:
     min_contact_area_frac: float = 0.5  # of the pad's area, on both pads (paper: "large enough")
     contact_max_points_per_voxel: int = 12  # thins dense clouds for the contact search only (paper density: ~7)
     check_palm: bool = True             # reject poses whose palm or plates would hit the object
+    clearance_margin: float = 0.005     # m; hand grown by half a voxel: the object is known at voxel resolution
     # Back-offs, as fractions of finger_length, tried in order for a rejected pose: the hand moves
     # back along -approach so the contact sits toward the plates' tips (our addition, as GPD does;
     # it lets a low object on a table be grasped). (0.0,) is the paper's search exactly.

@@ -60,10 +60,13 @@ def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) 
     return e1, np.cross(x, e1)
 
 
-def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -> np.ndarray:
+def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, margin: float = 0.0) -> np.ndarray:
     """(k,) reason code for (k, 4, 4) poses: 0 clear, 3 palm hit, 4 plate hit on the way in.
 
-    obstacles : (u, 3) points of the object, object frame. Every obstacle is tested in every
+    obstacles : (u, 3) points of the object, object frame. margin : m, the hand grows by this
+    outward, backward and at the palm's front (not at the plates' inner faces, which touch the
+    object): obstacles are voxel means 10 mm apart, so a palm corner can clip the surface between
+    them (seen in MuJoCo on a box edge). Every obstacle is tested in every
     gripper frame, a chunk of poses at a time in buffers allocated once: the (chunk, u) arrays
     stay in cache and fresh pages are not faulted in for every temporary.
     """
@@ -74,7 +77,7 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper) -
                                 np.empty(shape, bool))
     for start in range(0, len(poses), _CLEARANCE_CHUNK):
         part = slice(start, start + _CLEARANCE_CHUNK)
-        reason[part] = _clearance_chunk(poses[part], obstacles_t, gripper, buffers)
+        reason[part] = _clearance_chunk(poses[part], obstacles_t, gripper, buffers, margin)
     return reason
 
 
@@ -89,7 +92,7 @@ class _ClearanceBuffers:
     scratch: np.ndarray   # (chunk, u) bool
 
 
-def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffers) -> np.ndarray:
+def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffers, margin: float) -> np.ndarray:
     k = len(poses)
     rows = poses[:, :3, :3].transpose(0, 2, 1).reshape(3 * k, 3)     # x, y, z axis of each pose
     offset = np.einsum("ij,ij->i", rows, np.repeat(poses[:, :3, 3], 3, axis=0))
@@ -100,15 +103,15 @@ def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffer
     np.abs(lx, out=lx)
     np.abs(ly, out=ly)
     half_open = gripper.max_opening / 2
-    in_slab = np.less_equal(lx, half_open + gripper.finger_thickness, out=buf.mask[:k])
-    in_slab &= np.less_equal(ly, gripper.finger_width / 2, out=buf.scratch[:k])
+    in_slab = np.less_equal(lx, half_open + gripper.finger_thickness + margin, out=buf.mask[:k])
+    in_slab &= np.less_equal(ly, gripper.finger_width / 2 + margin, out=buf.scratch[:k])
     # Nearest-to-the-back obstacle in the slab decides the palm, in the plates' part the plates.
     depth = buf.depth[:k]
     depth.fill(np.inf)
     np.copyto(depth, lz, where=in_slab)
-    palm = depth.min(axis=1) <= -(gripper.finger_length / 2 + gripper.palm_clearance)
+    palm = depth.min(axis=1) <= -(gripper.finger_length / 2 + gripper.palm_clearance) + margin
     np.copyto(depth, np.inf, where=np.less(lx, half_open, out=buf.scratch[:k]))
-    plate = depth.min(axis=1) <= gripper.finger_length / 2
+    plate = depth.min(axis=1) <= gripper.finger_length / 2 + margin
     return np.where(palm, 3, np.where(plate, 4, 0))
 
 
@@ -178,7 +181,7 @@ def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: Plan
         blocked = surely_palm_blocked(poses[test], widths[test], obstacles, gripper)
         reason[test[blocked]] = 3
         test = test[~blocked]
-        reason[test] = hand_clearance(poses[test], obstacles, gripper)
+        reason[test] = hand_clearance(poses[test], obstacles, gripper, config.clearance_margin)
     return reason
 
 
