@@ -131,11 +131,11 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     from opgrasp.planner.antipodal import plan_antipodal
     from opgrasp.planner.cloud import sample_cloud
     from opgrasp.planner.config import SamplingConfig, config_to_dict
-    from opgrasp.planner.grasps import GRASPS_FORMAT, GraspSet, grasps_to_list
+    from opgrasp.planner.grasps import GraspSet, grasp_file_dict
     from opgrasp.planner.gripper import load_gripper
-    from opgrasp.planner.pipeline import _check_fits, plan_cloud
-    from opgrasp.sim import physics_dict, resolve, simulate
-    from opgrasp.sim.results import RESULTS_FORMAT, summarize
+    from opgrasp.planner.pipeline import check_fits, plan_cloud
+    from opgrasp.sim import resolve, simulate
+    from opgrasp.sim.results import results_dict
 
     gripper = load_gripper(settings["gripper"])
     seed = settings["seed"]
@@ -152,7 +152,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
         if settings["planner"] == "paper":
             result = plan_cloud(cloud, gripper, config, center_of_mass=obj.center_of_mass)
             if result.stats["voxels_pruned"] == 0:
-                _check_fits(np.ptp(cloud.points, axis=0), gripper)
+                check_fits(np.ptp(cloud.points, axis=0), gripper)
             grasps, stats = result.grasps, result.stats
         else:
             grasps = plan_antipodal(cloud, gripper, config=config, seed=seed)
@@ -164,8 +164,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     stats = {**stats, "seconds": {**stats.get("seconds", {}), "total": round(plan_seconds, 6)}}
     planner_info = {"name": settings["planner"], "seed": seed, **config_to_dict(config),
                     "sampling": config_to_dict(sampling)}
-    grasp_file = {"format": GRASPS_FORMAT, "units": "m", "object": obj.to_dict(), "gripper": gripper.to_dict(),
-                  "planner": planner_info, "grasps": grasps_to_list(grasps), "stats": stats}
+    grasp_file = grasp_file_dict(grasps, obj.to_dict(), gripper.to_dict(), planner_info, stats)
     if error:
         grasp_file["error"] = error
 
@@ -176,14 +175,8 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     sim_seconds = time.perf_counter() - t1
     trials = [{**t, "index": int(i)} for t, i in zip(trials, index)]
     row = summary_row(name, obj.source, trials, len(grasps), settings["top"], plan_seconds, sim_seconds, error)
-    density = physics.density if physics.density is not None else obj.density
-    results = {"format": RESULTS_FORMAT, "grasps_file": f"{name}.grasps.json", "protocol": settings["protocol"],
-               "top": settings["top"], "object": {**obj.to_dict(), "density": density,
-                                                  "mass": float(obj.mesh.volume * density)},
-               "gripper": gripper.to_dict(), "physics": physics_dict(physics), "trials": trials,
-               **summarize(trials),
-               "timing": {"wall_seconds": round(sim_seconds, 3), "workers": 1,
-                          "trials_per_second": round(len(trials) / sim_seconds, 2) if sim_seconds > 0 else None},
+    results = {**results_dict(f"{name}.grasps.json", settings["protocol"], settings["top"], obj, gripper, physics,
+                              trials, sim_seconds, 1),
                "batch": {"settings": settings, "row": row}}
     return {"grasps": grasp_file, "results": results, "row": row}
 

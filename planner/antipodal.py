@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opgrasp.errors import OpgraspError
-from opgrasp.planner.cloud import OrientedCloud
+from opgrasp.planner.cloud import OrientedCloud, as_generator
 from opgrasp.planner.grasps import GraspSet
 from opgrasp.planner.gripper import Gripper
 
@@ -75,8 +75,6 @@ class AntipodalConfig:
             raise OpgraspError(f"max_grasps must be >= 0 or None, got {self.max_grasps}")
 
 
-def _rng(seed) -> np.random.Generator:
-    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
 
 def sample_pairs(cloud: OrientedCloud, *, max_width: float, config: AntipodalConfig = AntipodalConfig(),
@@ -86,7 +84,7 @@ def sample_pairs(cloud: OrientedCloud, *, max_width: float, config: AntipodalCon
     A pair is kept when its line lies in both friction cones and its length is in
     [min_width, max_width] (m). At most one pair per anchor; anchors without a partner are dropped.
     """
-    rng = _rng(rng)
+    rng = as_generator(rng)
     p, n = cloud.points, cloud.normals
     cos_cone = math.cos(math.atan(config.friction_coef))
     anchors = rng.choice(len(p), size=min(config.num_samples, len(p)), replace=False)
@@ -217,7 +215,7 @@ def sample_antipodal(cloud: OrientedCloud, gripper: Gripper = Gripper(), *,
     cloud : outward unit normals, object frame; seed : int or numpy Generator (same seed, same grasps).
     Only clear poses (accepted=True) unless `config.keep_rejected`.
     """
-    rng = _rng(seed)
+    rng = as_generator(seed)
     pairs, quality = sample_pairs(cloud, max_width=gripper.max_opening, config=config, rng=rng)
     if len(pairs) == 0:
         return AntipodalGrasps(GraspSet.empty(), np.zeros((0, 2), int), np.zeros(0))

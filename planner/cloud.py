@@ -44,7 +44,8 @@ class OrientedCloud:
         return OrientedCloud(self.points @ t[:3, :3].T + t[:3, 3], self.normals @ t[:3, :3].T)
 
 
-def _rng(seed) -> np.random.Generator:
+def as_generator(seed) -> np.random.Generator:
+    """A numpy Generator from an int seed (or the Generator itself): randomness is an argument."""
     return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
 
@@ -54,7 +55,7 @@ def sample_cloud(mesh: trimesh.Trimesh, config: SamplingConfig = SamplingConfig(
     Normal noise: a Gaussian tangent offset of `normal_noise_sigma` (rad) per tangent axis, then
     renormalised; position noise: isotropic Gaussian of `position_noise_sigma` (m) per axis.
     """
-    rng = _rng(seed)
+    rng = as_generator(seed)
     points, faces = trimesh.sample.sample_surface(mesh, config.points_count, seed=rng)
     normals = np.asarray(mesh.face_normals[faces], dtype=float)
     if config.normal_noise_sigma > 0:

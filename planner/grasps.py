@@ -112,13 +112,16 @@ def grasps_from_list(rows: list[dict]) -> GraspSet:
         raise OpgraspError(f"grasp entry is malformed ({exc}); each needs pose (4x4), width, contact_area")
 
 
-def write_grasp_file(path, *, grasps: GraspSet, object_info: dict, gripper: dict, planner: dict,
-                     stats: dict, extra: dict | None = None) -> dict:
-    """Write the grasp file of DESIGN.md atomically; returns the written dict."""
-    data = {"format": GRASPS_FORMAT, "units": "m", "object": object_info, "gripper": gripper,
+def grasp_file_dict(grasps: GraspSet, object_info: dict, gripper: dict, planner: dict, stats: dict) -> dict:
+    """The grasp file's content (DESIGN.md): every writer of grasp files builds it here."""
+    return {"format": GRASPS_FORMAT, "units": "m", "object": object_info, "gripper": gripper,
             "planner": planner, "grasps": grasps_to_list(grasps), "stats": stats}
-    if extra:
-        data.update(extra)
+
+
+def write_grasp_file(path, *, grasps: GraspSet, object_info: dict, gripper: dict, planner: dict,
+                     stats: dict) -> dict:
+    """Write a grasp file atomically; returns the written dict."""
+    data = grasp_file_dict(grasps, object_info, gripper, planner, stats)
     write_json_atomic(path, data)
     return data
 

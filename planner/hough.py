@@ -74,7 +74,7 @@ class HoughResult:
                  "label": LABEL_NAMES[self.cluster_labels[self.bin_cluster[i]]]} for i in order]
 
 
-def _perpendicular_frame(normals: np.ndarray, weights_ref: np.ndarray | None = None) -> np.ndarray:
+def _perpendicular_frame(normals: np.ndarray) -> np.ndarray:
     """Rows (x, y, z): z = smallest eigenvector of sum n n^T, x = largest; right-handed."""
     scatter = normals.T @ normals
     _, vecs = np.linalg.eigh(scatter)  # ascending
@@ -314,7 +314,7 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
         if _classify(union[0], config) == CYLINDER:
             uf.union(c_root, k_root)
             new_root = uf.find(c_root)
-            groups[new_root] = groups.pop(c_root) + groups.pop(k_root) if c_root in groups and k_root in groups else groups.get(new_root, [])
+            groups[new_root] = groups.pop(c_root) + groups.pop(k_root)
             summary.pop(c_root, None)
             summary.pop(k_root, None)
             summary[new_root] = union

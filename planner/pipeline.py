@@ -112,13 +112,11 @@ class Plan:
         return self.result.stats
 
     def to_dict(self) -> dict:
-        from opgrasp.planner.grasps import GRASPS_FORMAT, grasps_to_list
+        from opgrasp.planner.grasps import grasp_file_dict
         planner = {"seed": self.seed, **config_to_dict(self.config)}
         if self.sampling is not None:
             planner["sampling"] = self.sampling
-        return {"format": GRASPS_FORMAT, "units": "m", "object": self.object_info,
-                "gripper": self.gripper.to_dict(), "planner": planner,
-                "grasps": grasps_to_list(self.grasps), "stats": self.stats}
+        return grasp_file_dict(self.grasps, self.object_info, self.gripper.to_dict(), planner, self.stats)
 
     def write(self, path) -> dict:
         from opgrasp.planner.grasps import write_json_atomic
@@ -175,7 +173,7 @@ def plan(object: str | None = None, *, mesh=None, points=None, cloud: OrientedCl
     result = plan_cloud(cloud, gripper, config, center_of_mass=com, from_pose=from_pose,
                         keep_rejected=keep_rejected)
     if result.stats["voxels_pruned"] == 0:
-        _check_fits(_extents(cloud.points), gripper)
+        check_fits(_extents(cloud.points), gripper)
     return Plan(result=result, object_info=object_info, gripper=gripper, config=config,
                 sampling=sampling_info, seed=seed)
 
@@ -185,7 +183,7 @@ def _extents(points: np.ndarray) -> np.ndarray:
     return np.array([np.ptp(points[:, i]) for i in range(points.shape[1])])
 
 
-def _check_fits(extents, gripper: Gripper) -> None:
+def check_fits(extents, gripper: Gripper) -> None:
     """Refuse an object with no opposing pair that is wider than the hand's opening every way."""
     if float(np.min(extents)) > gripper.max_opening:
         raise OpgraspError(f"the object is at least {np.min(extents) * 1000:.0f} mm thick in every direction, "

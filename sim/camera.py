@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from opgrasp.errors import OpgraspError
+from opgrasp.planner.cloud import as_generator
 
 DEG = math.pi / 180.0
 OBJECT_GROUP = 1          # geom group of the object's ray-only mesh
@@ -149,7 +150,7 @@ def render_partial_cloud(obj, *, views: int = 1, config: CameraConfig = CameraCo
 
     seed : int or numpy Generator for the depth noise; the same seed gives the same cloud.
     """
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng = as_generator(seed)
     model, data = build_camera_scene(obj)
     target = np.asarray(obj.mesh.bounds, dtype=float).mean(axis=0)
     cams = camera_positions(target, views, config) if cameras is None else np.asarray(cameras, dtype=float).reshape(-1, 3)

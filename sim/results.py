@@ -42,6 +42,18 @@ def summarize(trials: list[dict]) -> dict:
     return {"success_rate": round(rate, 6), "outcomes": {k: counts.get(k, 0) for k in OUTCOMES}}
 
 
+def results_dict(grasps_file: str, protocol: str, top, obj, gripper, physics: PhysicsConfig, trials: list[dict],
+                 wall_seconds: float, workers: int) -> dict:
+    """The results file's content (DESIGN.md); wall-clock numbers only under `timing`."""
+    density = physics.density if physics.density is not None else obj.density
+    return {"format": RESULTS_FORMAT, "grasps_file": grasps_file, "protocol": protocol, "top": top,
+            "object": {**obj.to_dict(), "density": density, "mass": float(obj.mesh.volume * density)},
+            "gripper": gripper.to_dict(), "physics": physics_dict(physics), "trials": trials,
+            **summarize(trials),
+            "timing": {"wall_seconds": round(wall_seconds, 3), "workers": int(workers),
+                       "trials_per_second": round(len(trials) / wall_seconds, 2) if wall_seconds > 0 else None}}
+
+
 def simulate_file(grasps_path, *, protocol: str = "table", top: int | None = None, workers: int = 1,
                   out_path=None, physics: PhysicsConfig | None = None, progress=None) -> dict:
     """Simulate a grasp file's grasps and write the results file atomically (if `out_path`).
@@ -60,14 +72,7 @@ def simulate_file(grasps_path, *, protocol: str = "table", top: int | None = Non
     trials = simulate(grasps, obj, gripper, physics, protocol=protocol, top=top, workers=workers,
                       progress=progress)
     wall = time.perf_counter() - t0
-    density = physics.density if physics.density is not None else obj.density
-    result = {"format": RESULTS_FORMAT, "grasps_file": str(grasps_path), "protocol": protocol,
-              "top": top, "object": {**obj.to_dict(), "density": density,
-                                     "mass": float(obj.mesh.volume * density)},
-              "gripper": gripper.to_dict(), "physics": physics_dict(physics), "trials": trials,
-              **summarize(trials),
-              "timing": {"wall_seconds": round(wall, 3), "workers": int(workers),
-                         "trials_per_second": round(len(trials) / wall, 2) if wall > 0 else None}}
+    result = results_dict(str(grasps_path), protocol, top, obj, gripper, physics, trials, wall, workers)
     if out_path is not None:
         write_json_atomic(out_path, result)
     return result
