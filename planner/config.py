@@ -46,6 +46,7 @@ class PlannerConfig:
     # -- voxel integration (5.1.2)
     voxel_size: float = 0.010           # m; paper: 10 mm, the position error the hand tolerates
     voxel_min_points: int = 2           # fewer points: too little evidence for a normal
+    voxel_min_count_frac: float = 0.25  # of a typical point's voxel count: sparser voxels are noise tails
     voxel_min_coherence: float = 0.90   # |sum of unit normals| / count; an edge voxel gives ~0.7
     # -- opposing-voxel pruning (5.1.3)
     opposing_max_angle: float = 20.0 * DEG  # rad; b's normal within this of -n_a

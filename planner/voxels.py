@@ -123,7 +123,11 @@ def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: Pla
     n_clusters = len(cluster_axes)
     vcluster = _majority(inverse, cluster + 1, v, n_clusters + 1) - 1
     axes = np.where((vcluster >= 0)[:, None], cluster_axes[np.maximum(vcluster, 0)] if n_clusters else 0.0, 0.0)
-    keep = (counts >= config.voxel_min_points) & (coherence >= config.voxel_min_coherence)
+    # Sparse voxels off a face (noise tails in dense clouds) would put a pad plane beside the surface.
+    # The count of the voxel a typical point lies in (not the median voxel, which the tails outnumber).
+    typical = float(np.median(np.take(counts, inverse)))
+    min_count = max(config.voxel_min_points, config.voxel_min_count_frac * typical)
+    keep = (counts >= min_count) & (coherence >= config.voxel_min_coherence)
     means = sums / counts[:, None]
     return VoxelGrid(keys=_decode(uniq, low, span)[keep], centers=means[keep],
                      normals=(nsum / np.maximum(length, 1e-12)[:, None])[keep], coherence=coherence[keep],

@@ -27,10 +27,13 @@ def _voxels(points, normals, labels=None):
 def test_voxels_of_a_flat_square_have_its_normal_and_count():
     pts, nrm = _plates(0.08, size=0.058)
     vox = _voxels(pts, nrm)
-    assert 2 * 36 <= len(vox) <= 2 * 49            # a 58 mm square covers 6-7 voxels a side
+    assert 2 * 36 <= len(vox.occupied_centers) <= 2 * 49    # a 58 mm square covers 6-7 voxels a side
     np.testing.assert_allclose(np.abs(vox.normals[:, 0]), 1.0)
-    assert vox.counts.sum() == len(pts)
     np.testing.assert_allclose(vox.coherence, 1.0)
+    # slivers at the square's border (a quarter of a full voxel's points or fewer) are dropped
+    typical = 25
+    assert vox.counts.min() >= 0.25 * typical and vox.counts.sum() >= 0.95 * len(pts)
+    assert len(vox) >= 2 * 36
 
 
 def test_edge_voxel_mixing_two_faces_is_dropped():
