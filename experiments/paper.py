@@ -67,7 +67,7 @@ def _study_sample(job, per_bin: int, rng: np.random.Generator) -> np.ndarray:
     fits = np.array([r in ("", "area") for r in g.reasons])
     clear = np.zeros(len(g), bool)
     clear[fits] = hand_clearance(g.poses[fits], job.result.voxels.occupied_centers, job.gripper,
-                                 job.config.clearance_margin) == 0
+                                 job.config.clearance_margin, g.widths[fits]) == 0
     frac = g.contact_area / job.gripper.pad_area
     bins = np.clip((frac * AREA_BINS).astype(int), 0, AREA_BINS - 1)
     picked = []

@@ -25,7 +25,7 @@ def rejected_clear(job, count: int, seed: int, table: bool = False) -> np.ndarra
     g = job.grasps
     idx = np.flatnonzero(np.array([r == "area" for r in g.reasons]))
     idx = idx[hand_clearance(g.poses[idx], job.result.voxels.occupied_centers, job.gripper,
-                                    job.config.clearance_margin) == 0]
+                                    job.config.clearance_margin, g.widths[idx]) == 0]
     if table:
         idx = idx[~support_violations(g.poses[idx], job.gripper, TABLE, job.config.support_margin)]
     rng = np.random.default_rng(seed)

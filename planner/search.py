@@ -60,13 +60,17 @@ def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) 
     return e1, np.cross(x, e1)
 
 
-def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, margin: float = 0.0) -> np.ndarray:
+def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, margin: float = 0.0,
+                   widths: np.ndarray | None = None) -> np.ndarray:
     """(k,) reason code for (k, 4, 4) poses: 0 clear, 3 palm hit, 4 plate hit on the way in.
 
     obstacles : (u, 3) points of the object, object frame. margin : m, the hand grows by this
     outward, backward and at the palm's front (not at the plates' inner faces, which touch the
     object): obstacles are voxel means 10 mm apart, so a palm corner can clip the surface between
-    them (seen in MuJoCo on a box edge). Every obstacle is tested in every
+    them (seen in MuJoCo on a box edge). widths : (k,) m, pad separation at contact: when given,
+    the plates' closing sweep is checked too (an obstacle between a plate's open position and its
+    contact face, more than 2 x `margin` off the face, would be hit while closing). Every obstacle is
+    tested in every
     gripper frame, a chunk of poses at a time in buffers allocated once: the (chunk, u) arrays
     stay in cache and fresh pages are not faulted in for every temporary.
     """
@@ -77,7 +81,8 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, m
                                 np.empty(shape, bool))
     for start in range(0, len(poses), _CLEARANCE_CHUNK):
         part = slice(start, start + _CLEARANCE_CHUNK)
-        reason[part] = _clearance_chunk(poses[part], obstacles_t, gripper, buffers, margin)
+        half_width = None if widths is None else np.asarray(widths, dtype=float)[part] / 2
+        reason[part] = _clearance_chunk(poses[part], obstacles_t, gripper, buffers, margin, half_width)
     return reason
 
 
@@ -92,7 +97,8 @@ class _ClearanceBuffers:
     scratch: np.ndarray   # (chunk, u) bool
 
 
-def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffers, margin: float) -> np.ndarray:
+def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffers, margin: float,
+                     half_width: np.ndarray | None = None) -> np.ndarray:
     k = len(poses)
     rows = poses[:, :3, :3].transpose(0, 2, 1).reshape(3 * k, 3)     # x, y, z axis of each pose
     offset = np.einsum("ij,ij->i", rows, np.repeat(poses[:, :3, 3], 3, axis=0))
@@ -110,8 +116,15 @@ def _clearance_chunk(poses, obstacles_t, gripper: Gripper, buf: _ClearanceBuffer
     depth.fill(np.inf)
     np.copyto(depth, lz, where=in_slab)
     palm = depth.min(axis=1) <= -(gripper.finger_length / 2 + gripper.palm_clearance) + margin
+    if half_width is not None:      # closing sweep: between the contact face and the open plate
+        # 2 x margin (a voxel): sparse noise-tail voxels lie up to a voxel outside a contact face.
+        sweep = in_slab & (lx > half_width[:, None] + 2 * margin) & (lx < half_open) & \
+            (np.abs(lz) <= gripper.finger_length / 2)
+        swept = sweep.any(axis=1)
     np.copyto(depth, np.inf, where=np.less(lx, half_open, out=buf.scratch[:k]))
     plate = depth.min(axis=1) <= gripper.finger_length / 2 + margin
+    if half_width is not None:
+        plate |= swept
     return np.where(palm, 3, np.where(plate, 4, 0))
 
 
@@ -181,7 +194,7 @@ def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: Plan
         blocked = surely_palm_blocked(poses[test], widths[test], obstacles, gripper)
         reason[test[blocked]] = 3
         test = test[~blocked]
-        reason[test] = hand_clearance(poses[test], obstacles, gripper, config.clearance_margin)
+        reason[test] = hand_clearance(poses[test], obstacles, gripper, config.clearance_margin, widths[test])
     return reason
 
 

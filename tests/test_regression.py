@@ -1,7 +1,7 @@
 """CI regression of lift success: a change that makes grasps worse fails here.
 
-Plans box and cylinder (seed 0), simulates the best 16 accepted grasps and 16 area-rejected poses
-that clear the hand, under both protocols (experiments/regression.py), and compares with the
+Plans box and cylinder (seed 0), simulates the best 16 accepted grasps and up to 48 area-rejected
+poses that clear the hand, under both protocols (experiments/regression.py), and compares with the
 versioned baselines in tests/baselines.json.
 """
 import json
@@ -17,7 +17,7 @@ BASELINES = json.loads((Path(__file__).parent / "baselines.json").read_text())
 
 @pytest.fixture(scope="module")
 def rates():
-    return regression_rates(top=16, rejected=16, seed=0)
+    return regression_rates(top=16, rejected=48, seed=0)   # 48: in practice every area-rejected pose that clears
 
 
 @pytest.mark.parametrize("key", sorted(BASELINES["accepted"]))

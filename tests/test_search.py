@@ -168,3 +168,27 @@ def test_cloud_validation_rejects_bad_points():
         OrientedCloud(np.ones((5, 3)), np.zeros((5, 3)))
     with pytest.raises(OpgraspError, match="N x 6"):
         OrientedCloud(np.ones((5, 2)), np.ones((5, 2)))
+
+
+def test_no_plate_closes_through_a_knob_between_the_open_plate_and_the_face():
+    knob = np.array([0.035, 0.0, 0.04])
+    obj = object_from_parts("knobbed", [{"type": "box", "size": [0.05, 0.08, 0.08], "pos": [0, 0, 0.04]},
+                                        {"type": "box", "size": [0.02, 0.02, 0.02], "pos": knob.tolist()}])
+    cloud = sample_cloud(obj.mesh, SamplingConfig(points_count=8400), seed=0)
+    res = plan_cloud(cloud, center_of_mass=obj.center_of_mass, keep_rejected=True)
+    g = res.grasps
+    local = np.einsum("kji,kj->ki", g.poses[:, :3, :3], knob - g.poses[:, :3, 3])
+    in_sweep = ((np.abs(local[:, 0]) > g.widths / 2 + 0.01) & (np.abs(local[:, 0]) < GRIPPER.max_opening / 2)
+                & (np.abs(local[:, 1]) <= GRIPPER.finger_width / 2) & (np.abs(local[:, 2]) <= GRIPPER.finger_length / 2))
+    assert in_sweep.any()                                     # such poses are searched ...
+    assert not (in_sweep & g.accepted).any()                  # ... and none is accepted
+
+
+def test_closing_sweep_hits_an_obstacle_between_face_and_open_plate():
+    from opgrasp.planner.search import hand_clearance
+    pose = np.eye(4)[None]
+    inside = np.array([[0.04, 0.0, 0.0]])       # 1 cm past a 6 cm grasp's face, inside the 10 cm opening
+    assert hand_clearance(pose, inside, GRIPPER, 0.005) == 0                      # approach alone: clear
+    assert hand_clearance(pose, inside, GRIPPER, 0.005, np.array([0.06])) == 4    # closing: plate hit
+    near_face = np.array([[0.034, 0.0, 0.0]])   # within 2 x margin of the face: the object's own surface
+    assert hand_clearance(pose, near_face, GRIPPER, 0.005, np.array([0.06])) == 0
