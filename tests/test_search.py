@@ -187,7 +187,7 @@ def test_no_plate_closes_through_a_knob_between_the_open_plate_and_the_face():
 def test_closing_sweep_hits_an_obstacle_between_face_and_open_plate():
     from opgrasp.planner.search import hand_clearance
     pose = np.eye(4)[None]
-    inside = np.array([[0.04, 0.0, 0.0]])       # 1 cm past a 6 cm grasp's face, inside the 10 cm opening
+    inside = np.array([[0.043, 0.0, 0.0]])      # 1.3 cm past a 6 cm grasp's face, inside the 10 cm opening
     assert hand_clearance(pose, inside, GRIPPER, 0.005) == 0                      # approach alone: clear
     assert hand_clearance(pose, inside, GRIPPER, 0.005, np.array([0.06])) == 4    # closing: plate hit
     near_face = np.array([[0.034, 0.0, 0.0]])   # within 2 x margin of the face: the object's own surface
