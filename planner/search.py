@@ -2,7 +2,8 @@
 whose two pads both touch more than the threshold area, whose width fits, and whose hand clears.
 
 Pose of voxel a with opposing voxel b: closing axis x = (n_b - n_a) / |n_b - n_a| (from a's
-face into the object, both faces' normals averaged), width d = (c_b - c_a) . x, centre = c_a + x d / 2 (midway between the two faces, laterally at a), approach axis
+face into the object, both faces' normals averaged), width d = (c_b - c_a) . x, centre
+c_a + x d / 2 (midway between the faces, laterally at a), approach axis
 z = cos(k step) e1 + sin(k step) e2 for k = 0 .. 2 pi / step - 1, y = z x x.
 e1 is the Hough frame's pole projected off x (the object's own axis), so the object frame's
 rotations carry the candidates with it.
@@ -10,7 +11,10 @@ rotations carry the candidates with it.
 Clearance (the paper leaves it out; physics needs it): the hand comes in along +z with the
 plates open at `max_opening`, so any part of the object in the palm's footprint behind the pads,
 or in the plates' slabs anywhere up to the pads' front edge, would be hit on the way in.
-The object is represented by the mean points of all occupied voxels. With a support plane
+Closing, a plate sweeps from its open position to the contact face: an obstacle there is a plate
+hit too. The object is represented by the mean points of all occupied voxels, and the hand is
+grown by `clearance_margin` for it. Rejected poses are retried backed off along -approach
+(`backoff`; our addition, the paper centres the pads on the contact). With a support plane
 (`support_plane`, e.g. the table) the hand's palm and open plates must stay above it, and the hand
 may not come in from below it; `approach_cone` limits the approach direction.
 """
