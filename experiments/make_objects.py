@@ -9,7 +9,6 @@ min_width, convex, description). Deterministic: one seed for the random shapes.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np

@@ -1,7 +1,6 @@
 """The simulation commands end to end: simulate, run, demo, paper --quick, view without a display."""
 import json
 
-import pytest
 
 from opgrasp.experiments.cli import main
 

@@ -7,7 +7,6 @@ versioned baselines in tests/baselines.json.
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from opgrasp.experiments.regression import OBJECTS, PROTOCOLS, regression_rates
