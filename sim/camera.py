@@ -27,6 +27,8 @@ import numpy as np
 from opgrasp.errors import OpgraspError
 from opgrasp.planner.cloud import as_generator
 
+from .scene import compile_spec
+
 DEG = math.pi / 180.0
 OBJECT_GROUP = 1          # geom group of the object's ray-only mesh
 TABLE_GROUP = 2           # geom group of the table plane
@@ -134,11 +136,7 @@ def build_camera_scene(obj) -> tuple[mujoco.MjModel, mujoco.MjData]:
     table = spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[2.0, 2.0, 0.01],
                                     pos=[0.0, 0.0, -0.01])
     table.group, table.contype, table.conaffinity = TABLE_GROUP, 0, 0
-    try:
-        model = spec.compile()
-    except Exception as exc:  # mujoco raises ValueError with the compiler's message
-        raise OpgraspError(f"MuJoCo could not compile the camera scene of {obj.name}: {exc}; "
-                           "check that the mesh has valid triangles") from exc
+    model = compile_spec(spec, f"the camera scene of {obj.name}", "check that the mesh has valid triangles")
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     return model, data

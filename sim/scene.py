@@ -276,14 +276,18 @@ def build_spec(obj, gripper, physics: PhysicsConfig | None = None, protocol: str
     return spec, physics, mass, com, target
 
 
+def compile_spec(spec: mujoco.MjSpec, what: str, hint: str) -> mujoco.MjModel:
+    """spec.compile() with the compiler's complaint as one OpgraspError line."""
+    try:
+        return spec.compile()
+    except Exception as exc:  # mujoco raises ValueError with the compiler's message
+        raise OpgraspError(f"MuJoCo could not compile {what}: {exc}; {hint}") from exc
+
+
 def build_scene(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table") -> Scene:
     """Compile the scene for `obj` held by `gripper` under `protocol` ('table' or 'float')."""
     spec, physics, mass, com, target = build_spec(obj, gripper, physics, protocol)
-    try:
-        model = spec.compile()
-    except Exception as exc:  # mujoco raises ValueError with the compiler's message
-        raise OpgraspError(f"MuJoCo could not compile the scene of {obj.name}: {exc}; "
-                           "check the object's mesh and the physics values") from exc
+    model = compile_spec(spec, f"the scene of {obj.name}", "check the object's mesh and the physics values")
     data = mujoco.MjData(model)
 
     def jid(name):
