@@ -9,6 +9,12 @@ from pathlib import Path
 from opgrasp.errors import OpgraspError
 
 OPTIONAL = ("pad_centre_z",)     # fields that may be None (absent from the asset)
+# What a gripper file must give: without these a stray JSON would silently become the plate.
+REQUIRED = ("max_opening", "finger_width", "finger_length", "finger_thickness")
+# Plausible upper bounds (SI) for a hand a robot arm carries: the largest parallel grippers on
+# the market open ~0.3 m and squeeze a few kN. A value past them is almost always millimetres
+# or grams given as metres or kilograms, so it is refused rather than simulated.
+LIMITS = {"length": 0.5, "max_grip_force": 5000.0, "mass": 20.0}
 
 
 def _asset_dir() -> Path:
@@ -42,6 +48,12 @@ class Gripper:
                     raise OpgraspError(f"gripper {self.name}: {f.name} must be > 0 or absent")
             elif f.name != "name" and not value > 0:
                 raise OpgraspError(f"gripper {self.name}: {f.name} must be > 0")
+            if f.name != "name" and value is not None:
+                kind = "mass" if f.name.endswith("mass") else f.name if f.name in LIMITS else "length"
+                unit = {"mass": "kg", "max_grip_force": "N"}.get(kind, "m")
+                if value > LIMITS[kind]:
+                    raise OpgraspError(f"gripper {self.name}: {f.name} = {value:g} {unit} is above the plausible "
+                                       f"{LIMITS[kind]:g} {unit}; give SI units (m, kg, N), not mm or g")
 
     @property
     def pad_area(self) -> float:
@@ -73,7 +85,11 @@ def load_gripper(name_or_path: str = "plate") -> Gripper:
         raise OpgraspError(f"gripper file {path} is not readable JSON ({exc}); see assets/grippers/plate.json")
     if not isinstance(data, dict):
         raise OpgraspError(f"gripper file {path} must hold an object of dimensions; see assets/grippers/plate.json")
-    return gripper_from_dict(data, origin=str(path))
+    missing = [k for k in REQUIRED if k not in data]
+    if missing:
+        raise OpgraspError(f"gripper file {path} lacks {', '.join(missing)} (m); is it a gripper? "
+                           f"see assets/grippers/plate.json")
+    return gripper_from_dict({"name": path.stem, **data}, origin=str(path))
 
 
 def gripper_from_dict(data: dict, origin: str = "grasp file") -> Gripper:

@@ -113,3 +113,18 @@ def test_batch_plans_and_simulates_with_the_gripper_given(tmp_path, capsys):
     assert np.all(np.array([g["width"] for g in grasps["grasps"]]) <= 0.08)
     assert main(["batch", "everyday:soda_can", "--gripper", "nope", "-o", str(tmp_path / "c")]) == 2
     assert "'nope' not found" in capsys.readouterr().err
+
+
+def test_a_gripper_in_millimetres_or_a_stray_json_is_refused(tmp_path):
+    with pytest.raises(OpgraspError, match=r"max_opening = 100 m is above the plausible 0.5 m; give SI units"):
+        Gripper(max_opening=100.0)
+    with pytest.raises(OpgraspError, match=r"max_grip_force = 20000 N is above"):
+        Gripper(max_grip_force=20000.0)
+    with pytest.raises(OpgraspError, match=r"palm_mass = 300 kg is above"):
+        Gripper(palm_mass=300.0)
+    (tmp_path / "objects.json").write_text(json.dumps({"mug": {"mass": 0.35}}))
+    with pytest.raises(OpgraspError, match=r"lacks max_opening, finger_width, finger_length, finger_thickness"):
+        load_gripper(str(tmp_path / "objects.json"))
+    # a file without a name is named after itself, not silently "plate"
+    (tmp_path / "mine.json").write_text(json.dumps({k: v for k, v in Gripper().to_dict().items() if k != "name"}))
+    assert load_gripper(str(tmp_path / "mine.json")).name == "mine"
