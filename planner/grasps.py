@@ -155,6 +155,16 @@ def grasps_from_list(rows: list[dict], max_opening: float | None = None) -> Gras
     return grasps
 
 
+def not_rigid(poses: np.ndarray) -> np.ndarray:
+    """(n,) bool: which (n, 4, 4) poses are not finite rigid transforms (rotation + translation)."""
+    poses = np.nan_to_num(np.asarray(poses, dtype=float), nan=np.inf)
+    finite = np.isfinite(poses).all(axis=(1, 2))
+    rot = np.where(finite[:, None, None], poses, 0.0)[:, :3, :3]
+    ortho = np.abs(np.einsum("kji,kjl->kil", rot, rot) - np.eye(3)).max(axis=(1, 2)) > 1e-5
+    bottom = np.abs(np.where(finite[:, None], poses[:, 3], 0.0) - [0, 0, 0, 1]).max(axis=1) > 1e-9
+    return ~finite | ortho | (np.linalg.det(rot) < 0) | bottom
+
+
 def check_grasps(grasps: GraspSet, max_opening: float | None = None) -> None:
     """Refuse non-finite numbers, non-rigid poses and widths outside [0, max_opening] (1 um slack)."""
     def refuse(bad, what):
@@ -165,10 +175,7 @@ def check_grasps(grasps: GraspSet, max_opening: float | None = None) -> None:
     finite = (np.isfinite(grasps.poses).all(axis=(1, 2)) & np.isfinite(grasps.widths)
               & np.isfinite(grasps.contact_areas).all(axis=1) & np.isfinite(grasps.scores))
     refuse(~finite, "hold NaN or infinite numbers")
-    rot = grasps.poses[:, :3, :3]
-    ortho = np.abs(np.einsum("kji,kjl->kil", rot, rot) - np.eye(3)).max(axis=(1, 2)) > 1e-5
-    bottom = np.abs(grasps.poses[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-9
-    refuse(ortho | (np.linalg.det(rot) < 0) | bottom, "have a pose that is not a rigid transform")
+    refuse(not_rigid(grasps.poses), "have a pose that is not a rigid transform")
     refuse(grasps.widths < 0, "have a negative width")
     if max_opening is not None:
         refuse(grasps.widths > max_opening + 1e-6, f"are wider than the gripper's {max_opening * 1000:g} mm opening")

@@ -23,6 +23,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from opgrasp.errors import OpgraspError
+from opgrasp.planner.grasps import not_rigid
 
 from .config import PROTOCOLS, PhysicsConfig, resolve
 from .outcome import classify
@@ -102,11 +103,7 @@ def _run_chunk(items):
 
 def check_poses(poses: np.ndarray) -> None:
     """Refuse a batch with any non-rigid or non-finite pose before a trial runs."""
-    rot = poses[:, :3, :3]
-    bad = ~np.isfinite(poses).all(axis=(1, 2))
-    with np.errstate(invalid="ignore"):
-        ortho = np.abs(np.einsum("kji,kjl->kil", rot, rot) - np.eye(3)).max(axis=(1, 2)) > 1e-5
-        bad |= ortho | (np.linalg.det(np.nan_to_num(rot)) < 0)
+    bad = not_rigid(poses)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
         raise OpgraspError(f"{int(bad.sum())} grasp poses are not rigid 4x4 transforms (first: index {first}); "

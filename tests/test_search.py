@@ -4,6 +4,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from opgrasp.errors import OpgraspError
+
 from opgrasp.planner.cloud import OrientedCloud, sample_cloud
 from opgrasp.planner.config import PlannerConfig, SamplingConfig
 from opgrasp.planner.gripper import Gripper
@@ -194,3 +196,21 @@ def test_closing_sweep_hits_an_obstacle_between_face_and_open_plate():
     assert hand_clearance(pose, inside, GRIPPER, 0.005, np.array([0.06])) == 4    # closing: plate hit
     near_face = np.array([[0.034, 0.0, 0.0]])   # within 2 x margin of the face: the object's own surface
     assert hand_clearance(pose, near_face, GRIPPER, 0.005, np.array([0.06])) == 0
+
+
+def test_not_rigid_flags_nan_shear_mirror_and_bottom_row_and_nothing_else():
+    from opgrasp.planner.grasps import not_rigid
+    from opgrasp.sim.batch import check_poses
+    good = np.eye(4)
+    good[:3, 3] = (0.1, -0.2, 0.3)
+    c, s = np.cos(0.7), np.sin(0.7)
+    good[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    nan, shear, mirror, bottom = good.copy(), good.copy(), good.copy(), good.copy()
+    nan[0, 3] = np.nan
+    shear[0, 1] += 0.1
+    mirror[:3, 0] *= -1
+    bottom[3, 0] = 0.1
+    assert not_rigid(np.stack([good, nan, shear, mirror, bottom])).tolist() == [False, True, True, True, True]
+    check_poses(good[None])                                   # the simulator's guard shares the rule
+    with pytest.raises(OpgraspError, match="1 grasp poses are not rigid 4x4 transforms \\(first: index 0\\)"):
+        check_poses(mirror[None])
