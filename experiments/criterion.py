@@ -65,3 +65,44 @@ def bootstrap_auc(score, positive, groups, resamples: int, rng: np.random.Genera
         return None, None
     tail = (1 - level) / 2 * 100
     return float(np.percentile(values, tail)), float(np.percentile(values, 100 - tail))
+
+
+# ---------------------------------------------------------------- dimensionless holding predictors (issue 10)
+
+GRAVITY = 9.81          # m/s^2
+TORQUE_FLOOR = 1e-6     # N m: gravity torque of a grasp through the centre of mass (d = 0) counts as this
+
+
+def torque_ratio(mu, force, radius_sum, mass, lever):
+    """The pads' friction torque about the closing axis over gravity's torque about it,
+    mu F (r0 + r1) / (m g d): > 1 where friction can hold the object from turning (a
+    dimensionless form of the torque margin; d = 0 is floored at `TORQUE_FLOOR`)."""
+    grav = np.maximum(np.asarray(mass, float) * GRAVITY * np.asarray(lever, float), TORQUE_FLOOR)
+    return np.asarray(mu, float) * np.asarray(force, float) * np.asarray(radius_sum, float) / grav
+
+
+def pull_ratio(mu, force, mass):
+    """The pads' friction force over the weight, 2 mu F / (m g): > 1 where friction can carry it."""
+    return 2 * np.asarray(mu, float) * np.asarray(force, float) / (np.asarray(mass, float) * GRAVITY)
+
+
+def pose_ceiling_auc(pose_keys, positive) -> float | None:
+    """ROC AUC of each trial's pose success rate (in sample): what a predictor that knows only the
+    nominal pose could reach at best when the trials of one pose share their outcomes."""
+    pose_keys, positive = np.asarray(pose_keys), np.asarray(positive, bool)
+    _, inverse = np.unique(pose_keys, return_inverse=True)
+    rate = np.bincount(inverse, positive) / np.bincount(inverse)
+    return roc_auc(rate[inverse], positive)
+
+
+def leave_one_group_out(x, positive, groups, fit, predict) -> np.ndarray:
+    """Held-out scores: each group's rows scored by a model fitted on the other groups only
+    (NaN where the other groups hold one class). fit(x, y) -> model; predict(model, x) -> scores."""
+    x, positive, groups = np.asarray(x, float), np.asarray(positive, bool), np.asarray(groups)
+    out = np.full(len(positive), np.nan)
+    for g in np.unique(groups):
+        test = groups == g
+        if positive[~test].all() or not positive[~test].any():
+            continue
+        out[test] = predict(fit(x[~test], positive[~test]), x[test])
+    return out

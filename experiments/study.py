@@ -35,6 +35,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
+from opgrasp.experiments.heldout import analyse_heldout, render_heldout
 
 DEG = math.pi / 180.0
 GRAVITY = 9.81
@@ -341,7 +342,8 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
 
 def trial_table(objects: list[dict], regimes: list[dict], outcomes: dict, cfg: StudyConfig) -> dict:
     """Columnar rows, one per (object, pose, trial, regime), with every predictor."""
-    cols = {k: [] for k in ("object", "set", "pose", "source", "trial", "regime", "outcome", *PREDICTORS)}
+    cols = {k: [] for k in ("object", "set", "pose", "source", "trial", "regime", "outcome", *PREDICTORS,
+                            "radius_sum", "lever")}
     for o in objects:
         for ri, r in enumerate(regimes):
             res = outcomes[o["object"], r["name"]]
@@ -362,6 +364,8 @@ def trial_table(objects: list[dict], regimes: list[dict], outcomes: dict, cfg: S
                     cols["com_distance"].append(o["com_distance"][i])
                     cols["torque_margin"].append(margin)
                     cols["ferrari_canny"].append(o["eps"][i][mu_i])
+                    cols["radius_sum"].append(float(sum(o["radii"][i])))     # m, r0 + r1 (experiments/heldout.py)
+                    cols["lever"].append(o["lever"][i])
     return cols
 
 
@@ -518,6 +522,7 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
                                         "shifted": o["source"].count("shifted")} for o in objects},
               "skipped_no_pose": skipped, "trials": len(cols["outcome"]), **analysis}
     report["findings"] = findings(report)
+    report["heldout"] = analyse_heldout(cols, report, cfg)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     _write_trials(out_dir / TRIALS_FILE, cols)
@@ -547,6 +552,7 @@ def reanalyse(out_dir: Path) -> dict:
     cfg = StudyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in c.items()})
     report.update(analyse(cols, cfg.regimes(), cfg))
     report["findings"] = findings(report)
+    report["heldout"] = analyse_heldout(cols, report, cfg)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     (out_dir / "study.md").write_text(render_markdown(report))
@@ -669,6 +675,7 @@ def render_markdown(r: dict) -> str:
     L += ["", f"Goal (issue 10): in regimes with 30-70 % success the best criterion reaches held-out AUC >= 0.9: "
           f"**{'met' if g['goal_met'] else 'not met'}** ({len(g['band_regimes_meeting_goal'])} of {len(g['band'])} band regimes, "
           "both fold directions).", ""]
+    L += render_heldout(r["heldout"]) if r.get("heldout") else []
     L += _what_follows(r) + ["## Findings (generated from the numbers)", ""]
     L += [f"- {x}" for x in r["findings"]]
     L += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in r["figures"].items()]
