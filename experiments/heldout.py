@@ -7,6 +7,9 @@ Read from the recorded study trials (no new physics). Predictors, higher is bett
 - `pull_ratio`: log 2 mu F / (m g), one value per object and regime;
 - `hold_ratio`: log min(torque ratio, pull ratio), what planner/rank.py's torque ranking uses;
 - `lever`: -d, gravity's lever about the closing axis alone (no friction, no force, no mass);
+- `rank_hold`, `rank_hold_lever`: planner/rank.py's own hold term (`hold_margin`: a disc of the
+  cloud's smaller pad area, the regime's mu and F), with its lever, the centre of mass's distance
+  from the closing axis (any direction of gravity), and with gravity's lever d instead;
 - `hold_model`: a logistic fit on (lever, hold_ratio), fitted per regime on training objects
   only. The two columns were picked by exploring the recorded trials of all objects (stated in
   the report); every number given for it is held out: leave-one-object-out, and the two folds.
@@ -21,7 +24,8 @@ import numpy as np
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
 
-PREDICTORS = ("area_cloud", "torque_margin", "torque_ratio", "pull_ratio", "hold_ratio", "lever", "hold_model")
+PREDICTORS = ("area_cloud", "torque_margin", "torque_ratio", "pull_ratio", "hold_ratio", "lever", "rank_hold",
+              "rank_hold_lever", "hold_model")
 FIXED = PREDICTORS[:-1]                 # nothing fitted
 MODEL_COLUMNS = ("lever", "hold_ratio")
 FAILURES = ("slipped", "dropped", "missed")
@@ -61,8 +65,33 @@ def predictor_table(cols: dict, masses: dict, regimes: dict) -> dict:
     radius, lever = pose_geometry(cols, masses, regimes)
     torque = np.log(np.maximum(crit.torque_ratio(mu, force, radius, mass, lever), RATIO_FLOOR))
     pull = np.log(crit.pull_ratio(mu, force, mass))
-    return {"area_cloud": np.asarray(cols["area_cloud"], float), "torque_margin": np.asarray(cols["torque_margin"], float),
-            "torque_ratio": torque, "pull_ratio": pull, "hold_ratio": np.minimum(torque, pull), "lever": -lever}
+    area = np.asarray(cols["area_cloud"], float)
+    distance = np.asarray(cols["com_distance"], float)
+    return {"area_cloud": area, "torque_margin": np.asarray(cols["torque_margin"], float),
+            "torque_ratio": torque, "pull_ratio": pull, "hold_ratio": np.minimum(torque, pull), "lever": -lever,
+            "rank_hold": _rank_hold(area, distance, mu, force, mass),
+            "rank_hold_lever": _rank_hold(area, lever, mu, force, mass)}
+
+
+def _rank_hold(area_frac, lever, mu, force, mass) -> np.ndarray:
+    """planner/rank.py's hold_margin, called on poses built so that its lever (the centre of mass's
+    distance from the closing axis) is `lever`: one call per (mu, F, mass)."""
+    import dataclasses
+    from opgrasp.planner.config import PlannerConfig
+    from opgrasp.planner.gripper import load_gripper
+    from opgrasp.planner.rank import hold_margin
+    gripper = load_gripper()                       # the study plans with the default hand
+    out = np.zeros(len(area_frac))
+    keys = np.column_stack([mu, force, mass])
+    for key in np.unique(keys, axis=0):
+        m = (keys == key).all(axis=1)
+        poses = np.eye(4)[None].repeat(int(m.sum()), axis=0)
+        poses[:, 1, 3] = -lever[m]                 # closing axis x, offset from the centre of mass at 0
+        areas = np.repeat((area_frac[m] * gripper.pad_area)[:, None], 2, axis=1)
+        out[m] = hold_margin(poses, areas, np.zeros(3), float(key[2]),
+                             dataclasses.replace(gripper, max_grip_force=float(key[1])),
+                             PlannerConfig(friction=float(key[0])))
+    return out
 
 
 def _fit(x, y):
@@ -142,10 +171,30 @@ def analyse_heldout(cols: dict, report: dict, cfg) -> dict:
         out[name] = e
     lo, hi = cfg.band
     band = [k for k, e in out.items() if lo <= e["success_rate"] <= hi]
+    reversals = friction_reversals(cols, cfg)
     loo = {k: out[k]["auc"]["hold_model"]["auc"] for k in band}
-    return {"model_columns": list(MODEL_COLUMNS), "regimes": out, "band": band,
+    return {"model_columns": list(MODEL_COLUMNS), "regimes": out, "band": band, "friction_reversals": reversals,
             "goal_regimes": [k for k in band if loo[k] is not None and loo[k] >= 0.9],
             "best_fixed": {k: max(FIXED, key=lambda p: out[k]["auc"][p]["auc"] or 0) for k in band}}
+
+
+def friction_reversals(cols: dict, cfg) -> dict:
+    """Trials (pose x hand-pose error) that lift at one friction and fail at the next higher one,
+    same grip force and mass, by the failure at the higher friction: more friction should never hurt."""
+    outcome = {}
+    for o, p, t, k, res in zip(cols["object"], cols["pose"], cols["trial"], cols["regime"], cols["outcome"]):
+        outcome[o, p, t, k] = res
+    trials = sorted({(o, p, t) for o, p, t, _ in outcome})
+    counts, pairs = {}, 0
+    for s in cfg.mass_scales:
+        for f in cfg.grip_forces:
+            for lo, hi in zip(cfg.frictions[:-1], cfg.frictions[1:]):
+                for tr in trials:
+                    a, b = outcome[(*tr, f"mu{lo:g}_F{f:g}_m{s:g}")], outcome[(*tr, f"mu{hi:g}_F{f:g}_m{s:g}")]
+                    if a == "lifted" and b not in ("lifted", "collision", "unstable"):
+                        counts[b] = counts.get(b, 0) + 1
+                    pairs += a == "lifted"
+    return {"lifted_at_lower": pairs, "failed_at_higher": counts}
 
 
 def _f(v):
@@ -226,6 +275,15 @@ def heldout_findings(h: dict) -> list[str]:
         out.append(f"Friction {mu[2:]} ({len(ks)} band regimes): torque_ratio {_span(t)}, lever {_span(lv)}; the torque "
                    f"margin separates lifted from dropped at {_span(dr)} ({nd} dropped) but from slipped at {_span(sl)} "
                    f"({ns} slipped).")
+    out.append(f"planner/rank.py's hold term as it stands (lever: the centre of mass's distance from the closing axis) "
+               f"scores {_span(col('rank_hold'))}; the same term with gravity's lever d (world z up, the table known) "
+               f"{_span(col('rank_hold_lever'))}.")
+    rv = h.get("friction_reversals")
+    if rv and rv["lifted_at_lower"]:
+        n = sum(rv["failed_at_higher"].values())
+        out.append(f"More friction can hurt: of {rv['lifted_at_lower']} trials that lift at one friction, {n} fail at the next "
+                   "higher one with the same force and mass (" + ", ".join(f"{v} {k}" for k, v in
+                                                                           sorted(rv["failed_at_higher"].items())) + ").")
     po = [regs[k]["per_object_auc"]["torque_margin"] for k in band]
     pooled = col("torque_margin")
     out.append(f"Pooling is not the limit: the torque margin's mean AUC within one object is {_span(po)}, against "

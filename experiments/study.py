@@ -672,7 +672,8 @@ def render_markdown(r: dict) -> str:
         for sname, b in e["by_set"].items():
             L.append(f"| {k} | {sname} | {b['n']} | {_f(b['success_rate'])} | " + " | ".join(_f(b[p]) for p in PREDICTORS) + " |")
     g = r["summary"]
-    L += ["", f"Goal (issue 10): in regimes with 30-70 % success the best criterion reaches held-out AUC >= 0.9: "
+    L += ["", f"Goal (issue 10), with the five predictors above, the best chosen on one fold: in regimes with 30-70 % "
+          "success the best criterion reaches held-out AUC >= 0.9: "
           f"**{'met' if g['goal_met'] else 'not met'}** ({len(g['band_regimes_meeting_goal'])} of {len(g['band'])} band regimes, "
           "both fold directions).", ""]
     L += render_heldout(r["heldout"]) if r.get("heldout") else []
@@ -707,8 +708,28 @@ def _what_follows(r: dict) -> list[str]:
             f"{s['threshold_median_in_band']:.2f} of a pad (it still removes slivers) with the ranking by torque margin "
             "(issue 9 item 2) deciding among the rest; the paper preset keeps its 0.5.", "",
             "Friction is set on every contact, the table's included; at friction 1.0 most failures are 'slipped' (the "
-            "object turns or moves in the hand) rather than dropped, which no holding-capacity predictor sees: a likely "
-            "cause, not verified here, is the object's foot sticking to the table as the lift starts.", ""]
+            "object turns or moves in the hand) rather than dropped."] + _what_ranks(r.get("heldout")) + [""]
+
+
+def _what_ranks(h: dict | None) -> list[str]:
+    """What the held-out section says the ranking should use (numbers from experiments/heldout.py)."""
+    if not h or not h["band"]:
+        return []
+    regs, band = h["regimes"], h["band"]
+    col = lambda p: [regs[k]["auc"][p]["auc"] for k in band if regs[k]["auc"][p]["auc"] is not None]   # noqa: E731
+    slip = lambda p: [regs[k]["by_failure"]["slipped"][p] for k in band                                 # noqa: E731
+                      if regs[k]["by_failure"]["slipped"][p] is not None]
+    rv = h["friction_reversals"]
+    med = lambda v: f"{np.median(v):.2f} ({min(v):.2f}-{max(v):.2f})"                                  # noqa: E731
+    return ["", "Those slips are not a lack of friction: " + f"{rv['failed_at_higher'].get('slipped', 0)} of the "
+            f"{rv['lifted_at_lower']} trials that lift at one friction slip at the next higher one (same force and mass). "
+            f"In the band, lifted against slipped is separated by gravity's lever d alone at {med(slip('lever'))} and by "
+            f"the torque margin at {med(slip('torque_margin'))} (median, range); the cause (table contact during the lift, "
+            "or MuJoCo's soft friction creeping under a load that does not scale with friction) is not verified here. "
+            "For the ranking this means the lever that matters is gravity's, d, not the centre of mass's distance from "
+            f"the closing axis that planner/rank.py's hold term uses: that term scores {med(col('rank_hold'))} held out, "
+            f"the same term with d {med(col('rank_hold_lever'))}, and the logistic (lever, hold ratio) fitted on other "
+            f"objects {med(col('hold_model'))}."]
 
 
 def write_figures(cols: dict, r: dict, out_dir: Path) -> dict:
