@@ -6,8 +6,11 @@ makes a lifted grasp fail, h / (h + hold_scale) with h = min(torque margin, pull
 - torque margin: the pads' friction torque about the closing axis, 2 pads x (2/3) mu F R (a
   uniformly pressed disc of radius R = sqrt(area / pi) of the smaller patch; Howe & Cutkosky,
   "Practical force-motion models for sliding manipulation", IJRR 1996), against the weight's
-  torque m g d, d the centre of mass's distance from the closing axis (the lever for the worst
-  direction of gravity);
+  torque m g d. d is gravity's lever about the closing axis when the support plane is known
+  (gravity along -its normal: the object is lifted as it rests), else the centre of mass's
+  distance from the closing axis (the lever for the worst direction of gravity). Held out by
+  object in the criterion study's 30-70 % regimes this term ranks lift success at AUC 0.76-0.93
+  with gravity's lever against 0.50-0.76 with the distance (experiments/results/study/study.md);
 - pull margin: the pads' friction along them, 2 mu F, against the weight m g.
 Without `rank_torque` (the paper preset): hold = 1 - min(d / max opening, 1).
 With `rank_paper_first`, score = (score + 1) / 2 where the smaller pad passes the paper's
@@ -64,7 +67,9 @@ def hold_margin(poses, areas, center_of_mass, mass: float, gripper: Gripper,
     if backoff is not None:
         poses = poses.copy()
         poses[:, :3, 3] += np.asarray(backoff)[:, None] * poses[:, :3, 2]
-    torque = 2 * (2 / 3) * friction * radius / np.maximum(weight * com_distance(poses, center_of_mass), 1e-12)
+    lever = (com_distance(poses, center_of_mass) if config.support_plane is None
+             else gravity_lever(poses, center_of_mass, config.support_plane[:3]))
+    torque = 2 * (2 / 3) * friction * radius / np.maximum(weight * lever, 1e-12)
     return np.minimum(torque, 2 * friction / max(weight, 1e-12))
 
 
@@ -73,6 +78,14 @@ def com_distance(poses, center_of_mass) -> np.ndarray:
     offset = np.asarray(center_of_mass) - poses[:, :3, 3]
     along = np.einsum("ij,ij->i", offset, poses[:, :3, 0])
     return np.sqrt(np.maximum(np.einsum("ij,ij->i", offset, offset) - along ** 2, 0))
+
+
+def gravity_lever(poses, center_of_mass, up) -> np.ndarray:
+    """(k,) m, lever of gravity (along -up) about each pose's closing axis: |((c - p) x up) . x|;
+    0 where the centre of mass hangs below (or stands above) the axis, or the axis is vertical."""
+    offset = np.asarray(center_of_mass, dtype=float) - poses[:, :3, 3]
+    up = np.asarray(up, dtype=float) / np.linalg.norm(up)
+    return np.abs(np.einsum("ij,ij->i", np.cross(offset, up), poses[:, :3, 0]))
 
 
 def score_grasps(poses, areas, center_of_mass, gripper: Gripper, config: PlannerConfig = PlannerConfig(),
