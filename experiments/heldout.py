@@ -8,8 +8,9 @@ Read from the recorded study trials (no new physics). Predictors, higher is bett
 - `hold_ratio`: log min(torque ratio, pull ratio), what planner/rank.py's torque ranking uses;
 - `lever`: -d, gravity's lever about the closing axis alone (no friction, no force, no mass);
 - `rank_hold`, `rank_hold_lever`: planner/rank.py's own hold term (`hold_margin`: a disc of the
-  cloud's smaller pad area, the regime's mu and F), with its lever, the centre of mass's distance
-  from the closing axis (any direction of gravity), and with gravity's lever d instead;
+  cloud's smaller pad area, the regime's mu and F) with the centre of mass's distance from the
+  closing axis as its lever (rank.py's lever without a support plane), and with gravity's lever d
+  (rank.py's with one);
 - `hold_model`: a logistic fit on (lever, hold_ratio), fitted per regime on training objects
   only. The two columns were picked by exploring the recorded trials of all objects (stated in
   the report); every number given for it is held out: leave-one-object-out, and the two folds.
@@ -221,8 +222,10 @@ def render_heldout(h: dict) -> list[str]:
          "(each object ranked by a fit on the other objects only). The two columns were picked by exploring the "
          "recorded trials of all objects, so the model's form, not its weights, saw every object. `torque_ratio` = "
          "log mu F (r0 + r1) / (m g d); `pull_ratio` = log 2 mu F / (m g); `hold_ratio` = log min of the two "
-         "(rank.py's torque ranking); `lever` = -d (gravity's lever about the closing axis). Object-level bootstrap "
-         "95 % intervals.", "",
+         "; `lever` = -d (gravity's lever about the closing axis); `rank_hold` / `rank_hold_lever` = planner/rank.py's "
+         "hold term (a disc of the cloud's smaller pad area) with the centre of mass's distance from the closing axis / "
+         "with d as its lever. Object-level bootstrap 95 % intervals; pose ceiling: each pose scored by its own "
+         "trials' success rate.", "",
          "| regime | n | success | " + " | ".join(PREDICTORS) + " | pose ceiling |",
          "|---|---|---|" + "---|" * len(PREDICTORS) + "---|"]
     for k in sorted(band, key=lambda k: regs[k]["success_rate"]):
@@ -275,9 +278,9 @@ def heldout_findings(h: dict) -> list[str]:
         out.append(f"Friction {mu[2:]} ({len(ks)} band regimes): torque_ratio {_span(t)}, lever {_span(lv)}; the torque "
                    f"margin separates lifted from dropped at {_span(dr)} ({nd} dropped) but from slipped at {_span(sl)} "
                    f"({ns} slipped).")
-    out.append(f"planner/rank.py's hold term as it stands (lever: the centre of mass's distance from the closing axis) "
-               f"scores {_span(col('rank_hold'))}; the same term with gravity's lever d (world z up, the table known) "
-               f"{_span(col('rank_hold_lever'))}.")
+    out.append(f"planner/rank.py's hold term with the centre of mass's distance from the closing axis as its lever (what "
+               f"it used before this study, and still uses without a support plane) scores {_span(col('rank_hold'))}; "
+               f"with gravity's lever d (what it uses with the table known) {_span(col('rank_hold_lever'))}.")
     rv = h.get("friction_reversals")
     if rv and rv["lifted_at_lower"]:
         n = sum(rv["failed_at_higher"].values())

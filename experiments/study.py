@@ -727,9 +727,9 @@ def _what_ranks(h: dict | None) -> list[str]:
             f"the torque margin at {med(slip('torque_margin'))} (median, range); the cause (table contact during the lift, "
             "or MuJoCo's soft friction creeping under a load that does not scale with friction) is not verified here. "
             "For the ranking this means the lever that matters is gravity's, d, not the centre of mass's distance from "
-            f"the closing axis that planner/rank.py's hold term uses: that term scores {med(col('rank_hold'))} held out, "
-            f"the same term with d {med(col('rank_hold_lever'))}, and the logistic (lever, hold ratio) fitted on other "
-            f"objects {med(col('hold_model'))}."]
+            f"the closing axis: planner/rank.py's hold term with that distance scores {med(col('rank_hold'))} held out, "
+            f"the same term with d {med(col('rank_hold_lever'))} (rank.py now uses d where the table is known), and the "
+            f"logistic (lever, hold ratio) fitted on other objects {med(col('hold_model'))}."]
 
 
 def write_figures(cols: dict, r: dict, out_dir: Path) -> dict:
