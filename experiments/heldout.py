@@ -221,8 +221,8 @@ def render_heldout(h: dict) -> list[str]:
          f"`hold_model` is a logistic fit on ({', '.join(MODEL_COLUMNS)}) per regime, scored leave-one-object-out "
          "(each object ranked by a fit on the other objects only). The two columns were picked by exploring the "
          "recorded trials of all objects, so the model's form, not its weights, saw every object. `torque_ratio` = "
-         "log mu F (r0 + r1) / (m g d); `pull_ratio` = log 2 mu F / (m g); `hold_ratio` = log min of the two "
-         "; `lever` = -d (gravity's lever about the closing axis); `rank_hold` / `rank_hold_lever` = planner/rank.py's "
+         "log mu F (r0 + r1) / (m g d); `pull_ratio` = log 2 mu F / (m g); `hold_ratio` = log min of the two; "
+         "`lever` = -d (gravity's lever about the closing axis); `rank_hold` / `rank_hold_lever` = planner/rank.py's "
          "hold term (a disc of the cloud's smaller pad area) with the centre of mass's distance from the closing axis / "
          "with d as its lever. Object-level bootstrap 95 % intervals; pose ceiling: each pose scored by its own "
          "trials' success rate.", "",
