@@ -35,6 +35,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
+from opgrasp.experiments.heldout import analyse_heldout, render_heldout
 
 DEG = math.pi / 180.0
 GRAVITY = 9.81
@@ -341,7 +342,8 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
 
 def trial_table(objects: list[dict], regimes: list[dict], outcomes: dict, cfg: StudyConfig) -> dict:
     """Columnar rows, one per (object, pose, trial, regime), with every predictor."""
-    cols = {k: [] for k in ("object", "set", "pose", "source", "trial", "regime", "outcome", *PREDICTORS)}
+    cols = {k: [] for k in ("object", "set", "pose", "source", "trial", "regime", "outcome", *PREDICTORS,
+                            "radius_sum", "lever")}
     for o in objects:
         for ri, r in enumerate(regimes):
             res = outcomes[o["object"], r["name"]]
@@ -362,6 +364,8 @@ def trial_table(objects: list[dict], regimes: list[dict], outcomes: dict, cfg: S
                     cols["com_distance"].append(o["com_distance"][i])
                     cols["torque_margin"].append(margin)
                     cols["ferrari_canny"].append(o["eps"][i][mu_i])
+                    cols["radius_sum"].append(float(sum(o["radii"][i])))     # m, r0 + r1 (experiments/heldout.py)
+                    cols["lever"].append(o["lever"][i])
     return cols
 
 
@@ -518,6 +522,7 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
                                         "shifted": o["source"].count("shifted")} for o in objects},
               "skipped_no_pose": skipped, "trials": len(cols["outcome"]), **analysis}
     report["findings"] = findings(report)
+    report["heldout"] = analyse_heldout(cols, report, cfg)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     _write_trials(out_dir / TRIALS_FILE, cols)
@@ -547,6 +552,7 @@ def reanalyse(out_dir: Path) -> dict:
     cfg = StudyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in c.items()})
     report.update(analyse(cols, cfg.regimes(), cfg))
     report["findings"] = findings(report)
+    report["heldout"] = analyse_heldout(cols, report, cfg)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     (out_dir / "study.md").write_text(render_markdown(report))
@@ -666,9 +672,11 @@ def render_markdown(r: dict) -> str:
         for sname, b in e["by_set"].items():
             L.append(f"| {k} | {sname} | {b['n']} | {_f(b['success_rate'])} | " + " | ".join(_f(b[p]) for p in PREDICTORS) + " |")
     g = r["summary"]
-    L += ["", f"Goal (issue 10): in regimes with 30-70 % success the best criterion reaches held-out AUC >= 0.9: "
+    L += ["", f"Goal (issue 10), with the five predictors above, the best chosen on one fold: in regimes with 30-70 % "
+          "success the best criterion reaches held-out AUC >= 0.9: "
           f"**{'met' if g['goal_met'] else 'not met'}** ({len(g['band_regimes_meeting_goal'])} of {len(g['band'])} band regimes, "
           "both fold directions).", ""]
+    L += render_heldout(r["heldout"]) if r.get("heldout") else []
     L += _what_follows(r) + ["## Findings (generated from the numbers)", ""]
     L += [f"- {x}" for x in r["findings"]]
     L += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in r["figures"].items()]
@@ -700,8 +708,28 @@ def _what_follows(r: dict) -> list[str]:
             f"{s['threshold_median_in_band']:.2f} of a pad (it still removes slivers) with the ranking by torque margin "
             "(issue 9 item 2) deciding among the rest; the paper preset keeps its 0.5.", "",
             "Friction is set on every contact, the table's included; at friction 1.0 most failures are 'slipped' (the "
-            "object turns or moves in the hand) rather than dropped, which no holding-capacity predictor sees: a likely "
-            "cause, not verified here, is the object's foot sticking to the table as the lift starts.", ""]
+            "object turns or moves in the hand) rather than dropped."] + _what_ranks(r.get("heldout")) + [""]
+
+
+def _what_ranks(h: dict | None) -> list[str]:
+    """What the held-out section says the ranking should use (numbers from experiments/heldout.py)."""
+    if not h or not h["band"]:
+        return []
+    regs, band = h["regimes"], h["band"]
+    col = lambda p: [regs[k]["auc"][p]["auc"] for k in band if regs[k]["auc"][p]["auc"] is not None]   # noqa: E731
+    slip = lambda p: [regs[k]["by_failure"]["slipped"][p] for k in band                                 # noqa: E731
+                      if regs[k]["by_failure"]["slipped"][p] is not None]
+    rv = h["friction_reversals"]
+    med = lambda v: f"{np.median(v):.2f} ({min(v):.2f}-{max(v):.2f})"                                  # noqa: E731
+    return ["", "Those slips are not a lack of friction: " + f"{rv['failed_at_higher'].get('slipped', 0)} of the "
+            f"{rv['lifted_at_lower']} trials that lift at one friction slip at the next higher one (same force and mass). "
+            f"In the band, lifted against slipped is separated by gravity's lever d alone at {med(slip('lever'))} and by "
+            f"the torque margin at {med(slip('torque_margin'))} (median, range); the cause (table contact during the lift, "
+            "or MuJoCo's soft friction creeping under a load that does not scale with friction) is not verified here. "
+            "For the ranking this means the lever that matters is gravity's, d, not the centre of mass's distance from "
+            f"the closing axis: planner/rank.py's hold term with that distance scores {med(col('rank_hold'))} held out, "
+            f"the same term with d {med(col('rank_hold_lever'))} (rank.py now uses d where the table is known), and the "
+            f"logistic (lever, hold ratio) fitted on other objects {med(col('hold_model'))}."]
 
 
 def write_figures(cols: dict, r: dict, out_dir: Path) -> dict:
