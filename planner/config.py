@@ -87,6 +87,16 @@ class PlannerConfig:
     # under it: (0, 0, 1, 0)); the hand must stay on that side on its way in. None: no support.
     support_plane: tuple | None = None
     support_margin: float = 0.002       # m, hand clearance above the support
+    # Pre-grasp opening (issue 9, our addition): a pose the fully open hand cannot clear is searched
+    # again with the plates opened to width + `pregrasp_margin` (at most the full opening), as a
+    # real gripper is commanded to a pre-grasp width before it moves in; the grasp file carries it
+    # and the simulator opens the pads to it. 15 mm = 7.5 mm per side: the validator's hand error
+    # (sim/validate.py) puts a plate 2 sigma = 5 mm off along the closing axis, and its 5 deg sigma
+    # tilt swings the plate's tip 25 mm x sin 5 deg = 2.2 mm more. None: always fully open (the paper).
+    pregrasp_margin: float | None = 0.020
+    # True: every pose is tried fully open first, the pre-grasp opening only where that fails.
+    # False: every pose approaches at its pre-grasp opening.
+    pregrasp_fallback: bool = True
     # approach cone (ax, ay, az, half-angle rad): accept only approaches within it. None: any.
     approach_cone: tuple | None = None
     # -- ranking (step 5)
@@ -114,10 +124,10 @@ class PlannerConfig:
     def paper(cls, **changes) -> "PlannerConfig":
         """The paper's pipeline as main ran it before issue 9 (the paper report uses it): voxels
         not split by face, partners at least half a voxel deep, the half-pad area test only, the
-        fixed back-offs, the linear centre-of-mass term. `backoff=(0.0,)` is the paper's search alone."""
+        fixed back-offs, the linear centre-of-mass term, the plates always fully open. `backoff=(0.0,)` is the paper's search alone."""
         base = dict(voxel_split_faces=False, opposing_min_depth=None, offer_criterion=False,
                     support_backoff=False, rank_torque=False,
-                    rank_paper_first=False)
+                    rank_paper_first=False, pregrasp_margin=None)
         return cls(**{**base, **changes})
 
     def __post_init__(self):
@@ -134,6 +144,8 @@ class PlannerConfig:
             raise OpgraspError("support plane must be nx,ny,nz,d with a unit normal (e.g. 0,0,1,0)")
         if self.approach_cone is not None and (len(self.approach_cone) != 4 or not 0 < self.approach_cone[3] <= math.pi):
             raise OpgraspError("approach cone must be an axis and a half-angle in (0, 180] deg")
+        if self.pregrasp_margin is not None and not self.pregrasp_margin >= 0:
+            raise OpgraspError(f"pre-grasp margin must be >= 0 m (or None: fully open), got {self.pregrasp_margin}")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
 

@@ -25,6 +25,9 @@ class GraspSet:
     shapes : (k,) str, shape label of the grasped voxel (plane / cylinder / other)
     accepted : (k,) bool, passed the contact-area, width and clearance tests
     reasons : (k,) str, why a rejected pose was rejected ("" when accepted)
+    openings : (k,) float, m, the plates' separation as the hand comes in (the pre-grasp opening,
+        issue 9); inf = fully open, whatever the gripper's opening (the default, and what a grasp
+        file without the field means)
     """
 
     poses: np.ndarray
@@ -34,6 +37,7 @@ class GraspSet:
     shapes: np.ndarray
     accepted: np.ndarray
     reasons: np.ndarray = field(default=None)
+    openings: np.ndarray = field(default=None)
 
     def __post_init__(self):
         k = len(self.poses)
@@ -45,13 +49,16 @@ class GraspSet:
         object.__setattr__(self, "accepted", np.asarray(self.accepted, dtype=bool).reshape(k))
         reasons = np.full(k, "", dtype=object) if self.reasons is None else self.reasons
         object.__setattr__(self, "reasons", np.asarray(reasons, dtype=object).reshape(k))
+        openings = np.full(k, np.inf) if self.openings is None else self.openings
+        object.__setattr__(self, "openings", np.asarray(openings, dtype=float).reshape(k))
 
     def __len__(self) -> int:
         return len(self.poses)
 
     def subset(self, index) -> "GraspSet":
         return GraspSet(self.poses[index], self.widths[index], self.contact_areas[index],
-                        self.scores[index], self.shapes[index], self.accepted[index], self.reasons[index])
+                        self.scores[index], self.shapes[index], self.accepted[index], self.reasons[index],
+                        self.openings[index])
 
     @property
     def contact_area(self) -> np.ndarray:
@@ -128,6 +135,8 @@ def grasps_to_list(grasps: GraspSet) -> list[dict]:
                "accepted": bool(grasps.accepted[i])}
         if grasps.reasons[i]:
             row["reason"] = str(grasps.reasons[i])
+        if np.isfinite(grasps.openings[i]):     # absent: fully open
+            row["opening"] = round(float(grasps.openings[i]), 9)
         rows.append(row)
     return rows
 
@@ -148,7 +157,8 @@ def grasps_from_list(rows: list[dict], max_opening: float | None = None) -> Gras
                           contact_areas=areas, scores=[r.get("score", 0.0) for r in rows],
                           shapes=[r.get("shape", "other") for r in rows],
                           accepted=[r.get("accepted", True) for r in rows],
-                          reasons=[r.get("reason", "") for r in rows])
+                          reasons=[r.get("reason", "") for r in rows],
+                          openings=[r.get("opening", np.inf) for r in rows])
     except (KeyError, TypeError, ValueError) as exc:
         raise OpgraspError(f"grasp entry is malformed ({exc}); each needs pose (4x4), width, contact_area")
     check_grasps(grasps, max_opening)
@@ -173,6 +183,11 @@ def check_grasps(grasps: GraspSet, max_opening: float | None = None) -> None:
     if max_opening is not None:
         refuse(grasps.widths > max_opening + 1e-6, f"are wider than the gripper's {max_opening * 1000:g} mm opening")
     refuse((grasps.contact_areas < 0).any(axis=1), "have a negative contact area")
+    refuse(np.isnan(grasps.openings) | (grasps.openings < grasps.widths - 1e-6),
+           "have a pre-grasp opening that is not a number or narrower than their width")
+    if max_opening is not None:
+        refuse(np.isfinite(grasps.openings) & (grasps.openings > max_opening + 1e-6),
+               f"have a pre-grasp opening wider than the gripper's {max_opening * 1000:g} mm")
 
 
 def grasp_file_dict(grasps: GraspSet, object_info: dict, gripper: dict, planner: dict, stats: dict,

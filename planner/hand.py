@@ -2,8 +2,9 @@
 both, used by the search's clearance test, the antipodal baseline and the simulator's scene.
 
 Gripper frame (DESIGN.md): +z approach, +x closing, origin midway between the pad faces. The hand
-is three boxes: the palm behind the plates, and two plates whose inner faces sit at x = -/+
-opening / 2. `grow` enlarges the boxes outward, backward and at the palm's front by a margin, but
+is three boxes: the palm behind the plates, as wide as the fully open hand whatever the opening
+(it is rigid), and two plates whose inner faces sit at x = -/+ opening / 2: fully open, or a
+pre-grasp opening (issue 9, `pregrasp_opening`). `grow` enlarges the boxes outward, backward and at the palm's front by a margin, but
 not at the plates' inner faces, which touch the object.
 """
 from __future__ import annotations
@@ -68,16 +69,27 @@ class Hand:
         return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
+def pregrasp_opening(widths, gripper: Gripper, margin: float | None) -> np.ndarray:
+    """(k,) m, the plate separation the hand approaches with: `widths` + `margin`, at most the
+    full opening; margin None: fully open (the paper's hand)."""
+    widths = np.asarray(widths, dtype=float)
+    if margin is None:
+        return np.full(widths.shape, float(gripper.max_opening))
+    return np.minimum(float(gripper.max_opening), widths + float(margin))
+
+
 def hand_boxes(gripper: Gripper, opening: float | None = None, grow: float = 0.0) -> Hand:
-    """The hand's boxes with the plates `opening` apart (default: fully open), grown by `grow` m."""
+    """The hand's boxes with the plates `opening` apart (default: fully open), grown by `grow` m.
+    The palm keeps the fully open hand's width at any opening."""
     half_open = (gripper.max_opening if opening is None else float(opening)) / 2
     t, w, l = gripper.finger_thickness, gripper.finger_width / 2, gripper.finger_length / 2
     outer = half_open + t + grow
+    palm_outer = gripper.max_opening / 2 + t + grow
     palm_front = -(l + gripper.palm_clearance)
-    palm = Box(lo=np.array([-outer, -(w + grow), palm_front - gripper.palm_depth - grow]),
-               hi=np.array([outer, w + grow, palm_front + grow]),
+    palm = Box(lo=np.array([-palm_outer, -(w + grow), palm_front - gripper.palm_depth - grow]),
+               hi=np.array([palm_outer, w + grow, palm_front + grow]),
                center=np.array([0.0, 0.0, -(l + gripper.palm_clearance + 0.5 * gripper.palm_depth)]),
-               half=np.array([outer, w + grow, 0.5 * gripper.palm_depth + grow]))
+               half=np.array([palm_outer, w + grow, 0.5 * gripper.palm_depth + grow]))
     plate_half = np.array([0.5 * (t + grow), w + grow, l + grow])
     plate_x = half_open + 0.5 * (t + grow)
     plate_pos = Box(lo=np.array([half_open, -(w + grow), -l - grow]), hi=np.array([outer, w + grow, l + grow]),
@@ -85,3 +97,21 @@ def hand_boxes(gripper: Gripper, opening: float | None = None, grow: float = 0.0
     plate_neg = Box(lo=np.array([-outer, -(w + grow), -l - grow]), hi=np.array([-half_open, w + grow, l + grow]),
                     center=np.array([-plate_x, 0.0, 0.0]), half=plate_half.copy())
     return Hand(palm=palm, plate_neg=plate_neg, plate_pos=plate_pos)
+
+
+def hand_hull_corners(gripper: Gripper, openings=None) -> np.ndarray:
+    """Points whose convex hull is the hand's, gripper frame, m: (8, 3), the corners of the fully
+    open hand's `bounds()`, when `openings` is None; else (k, 24, 3), the palm's 8 corners and each
+    plate's 8 at each of the k openings (m), for a plane test (the support) at a pre-grasp opening."""
+    full = hand_boxes(gripper)
+    if openings is None:
+        return full.corners()
+    openings = np.asarray(openings, dtype=float).reshape(-1)
+    def box_corners(b):
+        return np.array([[x, y, z] for x in (b.lo[0], b.hi[0]) for y in (b.lo[1], b.hi[1]) for z in (b.lo[2], b.hi[2])])
+    closed = hand_boxes(gripper, opening=0.0)      # plates at x = 0 .. +/- t; shifted out by opening / 2
+    plates = np.concatenate([box_corners(closed.plate_neg), box_corners(closed.plate_pos)])
+    sign = np.repeat([-1.0, 1.0], 8)                # the -x plate's corners, then the +x plate's
+    out = np.repeat(np.concatenate([box_corners(full.palm), plates])[None], len(openings), axis=0)
+    out[:, 8:, 0] += sign[None, :] * openings[:, None] / 2
+    return out

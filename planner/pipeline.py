@@ -79,7 +79,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     grasps = GraspSet(poses=cands.poses[order], widths=cands.widths[order], contact_areas=cands.areas[order],
                       scores=scores[order], shapes=np.array(LABEL_NAMES, dtype=object)[voxels.labels[cands.voxel[order]]],
                       accepted=cands.accepted[order],
-                      reasons=np.array(REASONS, dtype=object)[cands.reason[order]])
+                      reasons=np.array(REASONS, dtype=object)[cands.reason[order]], openings=cands.openings[order])
     t5 = time.perf_counter()
     seconds.update(hough=t1 - t0, voxels=t2 - t1, pruning=t3 - t2, search=t4 - t3, rank=t5 - t4, total=t5 - t0)
     accepted = cands.accepted
@@ -92,6 +92,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "candidates": int(accepted.sum()),
         "candidate_voxels": int(len(np.unique(cands.voxel[accepted]))),
         "candidates_backed_off": int((accepted & (cands.backoff > 0)).sum()),   # the rest: the paper's own poses
+        "candidates_pregrasp": int((accepted & (cands.openings < gripper.max_opening)).sum()),  # not fully open
         "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS) if name},
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},

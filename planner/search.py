@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 from opgrasp.planner.config import PlannerConfig
 from opgrasp.planner.contact import PointGrid, contact_grid, pad_contact_areas
 from opgrasp.planner.gripper import Gripper
-from opgrasp.planner.hand import REASONS, Reason, hand_boxes
+from opgrasp.planner.hand import REASONS, Reason, hand_boxes, hand_hull_corners, pregrasp_opening
 from opgrasp.planner.offer import area_accepted
 from opgrasp.planner.opposing import Opposing
 from opgrasp.planner.voxels import VoxelGrid
@@ -52,6 +52,8 @@ class Candidates:
         name is REASONS[reason])
     backoff : (k,) float, m, how far the accepted hand was moved back along -approach (0: the
         paper's pose, pads centred on the contact)
+    openings : (k,) float, m, the plates' separation on the way in: the full opening, or the
+        pre-grasp opening (width + `pregrasp_margin`) a pose needed to clear (issue 9)
     """
 
     poses: np.ndarray
@@ -60,6 +62,7 @@ class Candidates:
     voxel: np.ndarray
     reason: np.ndarray
     backoff: np.ndarray
+    openings: np.ndarray
 
     @property
     def accepted(self) -> np.ndarray:
@@ -75,7 +78,7 @@ def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) 
 
 
 def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, margin: float = 0.0,
-                   widths: np.ndarray | None = None) -> np.ndarray:
+                   widths: np.ndarray | None = None, openings: np.ndarray | None = None) -> np.ndarray:
     """(k,) reason for (k, 4, 4) poses: 0 clear, Reason.PALM, or Reason.FINGER (a plate hit).
 
     obstacles : (u, 3) points of the object, object frame. margin : m, the hand grows by this
@@ -85,22 +88,32 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, m
     palm's footprint anywhere behind its front is a palm hit, one in an open plate's slab behind
     its tip a plate hit. widths : (k,) m, pad separation at contact: when given, the plates'
     closing sweep is checked too (an obstacle between a plate's open position and its contact
-    face, more than 2 x `margin` off the face, would be hit while closing).
+    face, more than 2 x `margin` off the face, would be hit while closing). openings : (k,) m,
+    the plates' separation on the way in (a pre-grasp opening); None: fully open. The palm keeps
+    its full width at any opening.
     """
     poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 4, 4)
     obstacles = np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 3)
     grown, exact = hand_boxes(gripper, grow=margin), hand_boxes(gripper)
     sweep = widths is not None
     half_width = np.asarray(widths, dtype=float) / 2 if sweep else np.zeros(len(poses))
+    if openings is None:       # fully open: the plates' slabs reach the palm's sides
+        half_open = np.full(len(poses), exact.plate_pos.lo[0])
+        plate_out = np.full(len(poses), grown.palm.hi[0])
+    else:
+        half_open = np.asarray(openings, dtype=float).reshape(len(poses)) / 2
+        plate_out = half_open + gripper.finger_thickness + margin
     return _clearance_kernel(poses, obstacles, np.ascontiguousarray(half_width), sweep,
                              grown.palm.hi[0], grown.palm.hi[1], grown.palm.hi[2], grown.plate_pos.hi[2],
-                             exact.plate_pos.lo[0], 2 * margin, exact.plate_pos.hi[2])
+                             np.ascontiguousarray(half_open), np.ascontiguousarray(plate_out), 2 * margin,
+                             exact.plate_pos.hi[2])
 
 
 @njit(cache=True, nogil=True)
 def _clearance_kernel(poses, obstacles, half_width, sweep, slab_x, slab_y, palm_z, tip_z, half_open,
-                      sweep_gap, sweep_z):   # pragma: no cover (compiled)
-    """Per pose, each obstacle in the pose's frame until the first palm hit (palm beats plate)."""
+                      plate_out, sweep_gap, sweep_z):   # pragma: no cover (compiled)
+    """Per pose, each obstacle in the pose's frame until the first palm hit (palm beats plate);
+    half_open, plate_out (k,): each pose's plate slab, inner face to grown outer face."""
     k, u = poses.shape[0], obstacles.shape[0]
     out = np.zeros(k, np.int64)
     for p in range(k):
@@ -124,8 +137,8 @@ def _clearance_kernel(poses, obstacles, half_width, sweep, slab_x, slab_y, palm_
                 out[p] = 3        # Reason.PALM
                 break
             if not plate:
-                if lx >= half_open:
-                    plate = lz <= tip_z
+                if lx >= half_open[p]:
+                    plate = lz <= tip_z and lx <= plate_out[p]
                 elif sweep and lx > inner and abs(lz) <= sweep_z:
                     plate = True
         if out[p] == 0 and plate:
@@ -133,22 +146,30 @@ def _clearance_kernel(poses, obstacles, half_width, sweep, slab_x, slab_y, palm_
     return out
 
 
-def hand_corners(poses: np.ndarray, gripper: Gripper) -> np.ndarray:
-    """(k, 8, 3) corners of the box around the palm and both open plates, object frame."""
-    return np.einsum("kij,cj->kci", poses[:, :3, :3], hand_boxes(gripper).corners()) + poses[:, None, :3, 3]
+def hand_corners(poses: np.ndarray, gripper: Gripper, openings: np.ndarray | None = None) -> np.ndarray:
+    """(k, c, 3) points spanning the hand's hull, object frame: the 8 corners of the box around
+    the palm and both fully open plates, or (openings (k,) m given) the palm's and each plate's."""
+    corners = hand_hull_corners(gripper, openings)
+    if openings is None:
+        return np.einsum("kij,cj->kci", poses[:, :3, :3], corners) + poses[:, None, :3, 3]
+    return np.einsum("kij,kcj->kci", poses[:, :3, :3], corners) + poses[:, None, :3, 3]
 
 
-def support_violations(poses: np.ndarray, gripper: Gripper, plane, margin: float) -> np.ndarray:
+def support_violations(poses: np.ndarray, gripper: Gripper, plane, margin: float,
+                       openings: np.ndarray | None = None) -> np.ndarray:
     """(k,) True where the hand would cross the support plane: a corner below it at the grasp, or
     an approach from the support's side (the hand then sweeps through the support on its way in)."""
     n, d = np.asarray(plane[:3], dtype=float), float(plane[3])
-    below = (hand_corners(poses, gripper) @ n < d + margin).any(axis=1)
+    below = (hand_corners(poses, gripper, openings) @ n < d + margin).any(axis=1)
     from_below = poses[:, :3, 2] @ n > 1e-9
     return below | from_below
 
 
-def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: PlannerConfig) -> np.ndarray:
-    """Apply the cone, support and clearance tests, cheapest first, to poses whose `reason` is 0."""
+def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: PlannerConfig,
+                openings=None) -> np.ndarray:
+    """Apply the cone, support and clearance tests, cheapest first, to poses whose `reason` is 0;
+    openings (k,) m: the plates' separation on the way in, None fully open."""
+    sub = (lambda i: None) if openings is None else (lambda i: openings[i])
     reason = reason.copy()
     if config.approach_cone is not None:
         axis = np.asarray(config.approach_cone[:3], dtype=float)
@@ -157,16 +178,17 @@ def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: Plan
         reason = np.where((reason == 0) & outside, Reason.CONE, reason)
     if config.support_plane is not None:
         test = np.flatnonzero(reason == 0)
-        hit = support_violations(poses[test], gripper, config.support_plane, config.support_margin)
+        hit = support_violations(poses[test], gripper, config.support_plane, config.support_margin, sub(test))
         reason[test[hit]] = Reason.SUPPORT
     if config.check_palm:
         test = np.flatnonzero(reason == 0)
-        reason[test] = hand_clearance(poses[test], obstacles, gripper, config.clearance_margin, widths[test])
+        reason[test] = hand_clearance(poses[test], obstacles, gripper, config.clearance_margin, widths[test],
+                                      sub(test))
     return reason
 
 
 def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: PointGrid, kdtree, obstacles,
-              gripper: Gripper, config: PlannerConfig):
+              gripper: Gripper, config: PlannerConfig, openings=None):
     """Retry rejected poses with the hand backed off along -approach (the contact then sits
     toward the plates' tips, as GPD does): per pose the first offset at which every test passes.
 
@@ -181,20 +203,21 @@ def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: Poin
         if len(retry) == 0:
             break
         _accept_shifted(retry, np.full(len(retry), frac * gripper.finger_length), poses, widths, areas, reason,
-                        backoff, points, normals, grid, kdtree, obstacles, gripper, config)
+                        backoff, points, normals, grid, kdtree, obstacles, gripper, config, openings)
 
 
 _RETRIED = (Reason.AREA, Reason.PALM, Reason.FINGER, Reason.SUPPORT)   # what moving the hand back can change
 
 
 def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
-                    obstacles, gripper: Gripper, config: PlannerConfig) -> None:
+                    obstacles, gripper: Gripper, config: PlannerConfig, openings=None) -> None:
     """Move poses[retry] back by `distance` (m, per pose) along -approach and accept, in place,
     those that pass every test; support and clearance run first, so the contact area is only
     computed for the few shifted poses that clear."""
     shifted = poses[retry].copy()
     shifted[:, :3, 3] -= distance[:, None] * shifted[:, :3, 2]
-    ok = _pose_tests(shifted, widths[retry], np.zeros(len(retry), np.int64), obstacles, gripper, config) == 0
+    ok = _pose_tests(shifted, widths[retry], np.zeros(len(retry), np.int64), obstacles, gripper, config,
+                     None if openings is None else openings[retry]) == 0
     retry, shifted, distance = retry[ok], shifted[ok], distance[ok]
     if len(retry) == 0:
         return
@@ -207,18 +230,18 @@ def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, poin
 
 
 def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles,
-                         gripper: Gripper, config: PlannerConfig):
+                         gripper: Gripper, config: PlannerConfig, openings=None):
     """Retry still-rejected poses backed off just far enough that the hand's lowest corner clears
     the support by `support_margin` (issue 9: a phone or a wrench lying flat is held at the plates'
     tips). Only approaches toward the support, and at most `support_backoff_max` x finger_length."""
     n, d = np.asarray(config.support_plane[:3], dtype=float), float(config.support_plane[3])
     retry = np.flatnonzero(np.isin(reason, _RETRIED))
     down = -(poses[retry, :3, 2] @ n)                 # how fast backing off lifts the hand
-    lowest = (hand_corners(poses[retry], gripper) @ n).min(axis=1) - d
+    lowest = (hand_corners(poses[retry], gripper, None if openings is None else openings[retry]) @ n).min(axis=1) - d
     distance = (config.support_margin + 1e-4 - lowest) / np.maximum(down, 1e-9)
     fit = (down > 0.5) & (distance > 0) & (distance <= config.support_backoff_max * gripper.finger_length)
     _accept_shifted(retry[fit], distance[fit], poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
-                    obstacles, gripper, config)
+                    obstacles, gripper, config, openings)
 
 
 def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
@@ -255,21 +278,49 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     poses[..., 3, 3] = 1.0
     poses = poses.reshape(-1, 4, 4)
     all_widths, areas = np.repeat(widths, steps), areas.reshape(-1, 2)
+    args = (points, normals, grid, kdtree, voxels.occupied_centers, gripper, config)
+    openings = np.full(len(poses), float(gripper.max_opening))
+    narrow = pregrasp_opening(all_widths, gripper, config.pregrasp_margin)
+    if config.pregrasp_margin is not None and not config.pregrasp_fallback:
+        openings = narrow                # every pose approaches at its pre-grasp opening
+    out_poses, out_areas, out_reason, backoff = _clear_poses(poses, all_widths, areas, reason, openings, *args)
+    if config.pregrasp_margin is not None and config.pregrasp_fallback:
+        # Issue 9: a pose the fully open hand cannot clear (its lower plate under the table on a
+        # slanted face, its inner plate against the far side of a donut's hole) is searched again
+        # with the plates at the pre-grasp opening; back-offs included.
+        retry = np.flatnonzero((out_reason != 0) & (out_reason != Reason.WIDTH) & (out_reason != Reason.CONE)
+                               & (narrow < gripper.max_opening))
+        p2, a2, r2, b2 = _clear_poses(poses[retry], all_widths[retry], areas[retry], reason[retry], narrow[retry],
+                                      *args)
+        ok = r2 == 0
+        got = retry[ok]
+        out_poses[got], out_areas[got], out_reason[got], backoff[got] = p2[ok], a2[ok], 0, b2[ok]
+        openings[got] = narrow[got]
+    return Candidates(poses=out_poses, widths=all_widths, areas=out_areas, voxel=np.repeat(idx, steps),
+                      reason=out_reason, backoff=backoff, openings=openings)
+
+
+def _clear_poses(poses, widths, areas, reason, openings, points, normals, grid, kdtree, obstacles,
+                 gripper: Gripper, config: PlannerConfig):
+    """The offered-area test, the cone, support and clearance tests and the back-offs of poses
+    whose area and width tests gave `reason`, the plates `openings` (k,) m apart on the way in.
+    Returns new arrays: poses (backed off where accepted so), areas, reason, backoff (m)."""
+    poses, areas, reason = poses.copy(), areas.copy(), reason.copy()
+    full = bool(np.all(openings >= gripper.max_opening))
+    opens = None if full else openings     # None: the fully open hand's own (faster) tests
     cleared = np.zeros(0, np.int64)
     if config.offer_criterion:     # issue 9: a narrow or low feature covers what it offers
         # The offer costs a wide tree query: only for poses that clear the hand, tested first.
         test = np.flatnonzero((reason == 1) & (areas.min(axis=1) >= config.offer_floor))
-        test = test[_pose_tests(poses[test], all_widths[test], np.zeros(len(test), np.int64),
-                                voxels.occupied_centers, gripper, config) == 0]
-        cleared = test[area_accepted(areas[test], poses[test], all_widths[test], points, kdtree, gripper, config)]
+        test = test[_pose_tests(poses[test], widths[test], np.zeros(len(test), np.int64), obstacles, gripper, config,
+                                None if opens is None else opens[test]) == 0]
+        cleared = test[area_accepted(areas[test], poses[test], widths[test], points, kdtree, gripper, config)]
         reason[cleared] = Reason.AREA   # held back from the tests below, which they passed
-    reason = _pose_tests(poses, all_widths, reason, voxels.occupied_centers, gripper, config)
+    reason = _pose_tests(poses, widths, reason, obstacles, gripper, config, opens)
     reason[cleared] = 0
     backoff = np.zeros(len(poses))
-    _back_off(poses, all_widths, areas, reason, backoff, points, normals, grid, kdtree, voxels.occupied_centers,
-              gripper, config)
+    _back_off(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles, gripper, config, opens)
     if config.support_backoff and config.support_plane is not None:
-        _back_off_to_support(poses, all_widths, areas, reason, backoff, points, normals, grid, kdtree,
-                             voxels.occupied_centers, gripper, config)
-    return Candidates(poses=poses, widths=all_widths, areas=areas, voxel=np.repeat(idx, steps), reason=reason,
-                      backoff=backoff)
+        _back_off_to_support(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles,
+                             gripper, config, opens)
+    return poses, areas, reason, backoff

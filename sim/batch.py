@@ -81,10 +81,11 @@ def unstable_result(detail: str) -> dict:
             "contacts_end": [0, 0], "grip_width": None, "grip_width_end": None, "detail": detail}
 
 
-def trial_result(scene: Scene, pose) -> dict:
-    """Run and classify one trial; a MuJoCo failure inside the trial becomes `unstable`."""
+def trial_result(scene: Scene, pose, opening=None) -> dict:
+    """Run and classify one trial (pads `opening` m apart on the way in, None fully open); a MuJoCo
+    failure inside the trial becomes `unstable`."""
     try:
-        return classify(run_trial(scene, pose), scene.physics)
+        return classify(run_trial(scene, pose, opening=opening), scene.physics)
     except OpgraspError:
         raise
     except Exception as exc:  # mujoco raises plain errors (e.g. FatalError) on a broken state
@@ -97,7 +98,7 @@ def _init_worker(obj, gripper, physics, protocol):
 
 def _run_chunk(items):
     scene = _WORKER["scene"]
-    return [(i, trial_result(scene, pose)) for i, pose in items]
+    return [(i, trial_result(scene, pose, opening)) for i, pose, opening in items]
 
 
 def check_poses(poses: np.ndarray) -> None:
@@ -134,12 +135,14 @@ def simulate(grasps, obj, gripper, physics: PhysicsConfig | None = None, protoco
         return []
     check_poses(poses)
     workers = min(int(workers), n)
-    items = list(enumerate(poses))
+    openings = getattr(grasps, "openings", None)      # the pre-grasp opening of each grasp (issue 9)
+    openings = np.full(n, np.inf) if openings is None else np.asarray(openings, dtype=float)[:n]
+    items = [(i, poses[i], float(openings[i])) for i in range(n)]
     results: list = [None] * n
     if workers == 1:
         scene = build_scene(obj, gripper, physics, protocol)
-        for i, pose in items:
-            results[i] = trial_result(scene, pose)
+        for i, pose, opening in items:
+            results[i] = trial_result(scene, pose, opening)
             if progress:
                 progress(1)
     else:

@@ -33,7 +33,7 @@ from mujoco import rollout as mj_rollout
 
 from .config import PhysicsConfig
 from .outcome import classify
-from .scene import GRAVITY, Scene, build_scene
+from .scene import GRAVITY, Scene, build_scene, set_pregrasp
 from .trial import (APPROACH, CLOSE, HOLD, LIFT, PULL, SQUEEZE, START, TrialRecord, _quat_to_mat, perturb_model,
                     set_hand_orientation, settle)
 
@@ -134,7 +134,7 @@ def _schedule(scene: Scene, hand_rot: np.ndarray, table: bool, mass: float):
     return phase, ctrl, (None if table else force), sample_ends
 
 
-def _initial(scene: Scene, model, data, pose, obj_q):
+def _initial(scene: Scene, model, data, pose, obj_q, opening=None):
     """Initial full-physics state and the START sample (after mj_forward), as `run_trial` sets them."""
     p = scene.physics
     rot = pose[:3, :3]
@@ -148,6 +148,7 @@ def _initial(scene: Scene, model, data, pose, obj_q):
     data.qpos[scene.hand_qpos] = q_start
     data.act[model.actuator_actadr[scene.hand_act]] = q_start
     data.qpos[scene.object_qpos:scene.object_qpos + 7] = obj_q
+    set_pregrasp(scene, model, data, opening)
     mujoco.mj_forward(model, data)
     state = np.empty(mujoco.mj_stateSize(model, _STATE))
     mujoco.mj_getState(model, data, state, _STATE)
@@ -211,10 +212,11 @@ class PreparedTrial:
     sample_ends: list
 
 
-def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q) -> PreparedTrial:
+def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, opening=None) -> PreparedTrial:
+    """opening : m, the pads' pre-grasp separation (None: fully open)."""
     model = copy.copy(scene.model)
     perturb_model(scene, model, friction, mass_scale)
-    hand_rot, state0, sens0 = _initial_with(scene, model, data, pose, obj_q)
+    hand_rot, state0, sens0 = _initial_with(scene, model, data, pose, obj_q, opening)
     _, ctrl, force, ends = _schedule(scene, hand_rot, scene.protocol == "table", scene.object_mass * mass_scale)
     return PreparedTrial(model, state0, sens0, hand_rot, ctrl, force, ends)
 
@@ -225,13 +227,15 @@ def start_pose(scene: Scene):
     return settle(scene) if scene.protocol == "table" else np.array([0, 0, 0, 1, 0, 0, 0], dtype=float)
 
 
-def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, threads: int = 1, batch: int = 32,
-               progress=None) -> list[dict]:
+def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=None, threads: int = 1,
+               batch: int = 32, progress=None) -> list[dict]:
     """Execute and classify trials of `poses` ((n, 4, 4), gripper -> object) in a rollout scene
     (`build_rollout_scene`); `friction` (n,) sliding coefficients or None (the physics default),
-    `mass_scale` (n,) factors on the object's mass or None. Returns `classify` dicts in order."""
+    `mass_scale` (n,) factors on the object's mass or None, `openings` (n,) m pre-grasp pad
+    separations or None (fully open). Returns `classify` dicts in order."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
     n = len(poses)
+    openings = [None] * n if openings is None else np.asarray(openings, dtype=float).reshape(n)
     friction = [None] * n if friction is None else np.asarray(friction, dtype=float)
     mass_scale = np.ones(n) if mass_scale is None else np.asarray(mass_scale, dtype=float)
     table = scene.protocol == "table"
@@ -245,7 +249,7 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, threads: 
     spec = int(mujoco.mjtState.mjSTATE_CTRL) | (0 if table else int(mujoco.mjtState.mjSTATE_XFRC_APPLIED))
 
     def prepare(lo, hi):
-        trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q)
+        trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q, openings[i])
                   for i in range(lo, hi)]
         control = np.array([tr.ctrl if tr.force is None else _with_force(scene, tr.ctrl, tr.force) for tr in trials])
         return trials, control
@@ -289,7 +293,7 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, threads: 
     return out
 
 
-def _initial_with(scene, model, data, pose, obj_q):
+def _initial_with(scene, model, data, pose, obj_q, opening=None):
     """Fix the hand orientation in `model` (its own copy), then the initial state (see _initial)."""
     rot = pose[:3, :3]
     obj_rot = _quat_to_mat(obj_q[3:])
@@ -299,7 +303,7 @@ def _initial_with(scene, model, data, pose, obj_q):
         set_hand_orientation(scene, obj_rot @ rot)  # writes body_quat + mj_setConst on `model`
     finally:
         scene.model = orig
-    return _initial(scene, model, data, pose, obj_q)
+    return _initial(scene, model, data, pose, obj_q, opening)
 
 
 def _with_force(scene: Scene, ctrl: np.ndarray, force: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 from opgrasp.errors import OpgraspError
 
 from .scene import (GRAVITY, ROLE_OBJECT, ROLE_PAD_NEG, ROLE_PAD_POS, ROLE_PALM, ROLE_TABLE, Scene,
-                    set_hand_orientation)
+                    set_hand_orientation, set_pregrasp)
 
 # Phase ids recorded with every sample.
 START, APPROACH, CLOSE, SQUEEZE, LIFT, HOLD, PULL = range(7)
@@ -225,8 +225,11 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return mat.reshape(3, 3)
 
 
-def run_trial(scene: Scene, pose, *, on_sample=None) -> TrialRecord:
+def run_trial(scene: Scene, pose, *, opening=None, on_sample=None) -> TrialRecord:
     """Execute one grasp `pose` ((4, 4), gripper -> object frame, m) in `scene`; returns the record.
+
+    opening : m, the pads' separation as the hand comes in (the grasp's pre-grasp opening, issue
+    9); None or inf: fully open.
 
     `on_sample(scene)`, if given, is called after every recorded sample (the viewer syncs there).
     """
@@ -258,6 +261,7 @@ def run_trial(scene: Scene, pose, *, on_sample=None) -> TrialRecord:
     d.qpos[s.hand_qpos] = q_start
     d.act[hand_act] = q_start
     d.qpos[s.object_qpos:s.object_qpos + 7] = obj_q
+    set_pregrasp(s, m, d, opening)
     mujoco.mj_forward(m, d)
 
     n_close, n_squeeze = p.steps(p.close_time), p.steps(p.squeeze_time)

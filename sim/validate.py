@@ -147,16 +147,19 @@ class Validation:
                 "trials_total": int(self.trials.sum())}
 
 
-def _run(grasp_poses, friction, mass_scale, obj, gripper, physics, protocol, config, progress):
-    """Outcome names of the flattened trials, by the chosen engine."""
+def _run(grasp_poses, friction, mass_scale, obj, gripper, physics, protocol, config, progress, openings=None):
+    """Outcome names of the flattened trials, by the chosen engine (openings: per trial, m, or None)."""
+    if openings is None:
+        openings = np.full(len(grasp_poses), np.inf)
     if config.engine in ("rollout", "warp"):
         from .rollout import build_rollout_scene, run_trials
         scene = build_rollout_scene(obj, gripper, physics, protocol)
         if config.engine == "warp":
             from .warp_batch import run_trials_warp
-            res = run_trials_warp(scene, grasp_poses, friction=friction, mass_scale=mass_scale, progress=progress)
+            res = run_trials_warp(scene, grasp_poses, friction=friction, mass_scale=mass_scale, openings=openings,
+                                  progress=progress)
         else:
-            res = run_trials(scene, grasp_poses, friction=friction, mass_scale=mass_scale,
+            res = run_trials(scene, grasp_poses, friction=friction, mass_scale=mass_scale, openings=openings,
                              threads=config.threads, progress=progress)
         return [r["outcome"] for r in res]
     from .batch import trial_result
@@ -166,9 +169,9 @@ def _run(grasp_poses, friction, mass_scale, obj, gripper, physics, protocol, con
     if protocol == "table":
         settle(scene)          # at the nominal mass, as the rollout engine does
     out = []
-    for pose, mu, s in zip(grasp_poses, friction, mass_scale):
+    for pose, mu, s, opening in zip(grasp_poses, friction, mass_scale, openings):
         with perturbed(scene, float(mu), float(s)):
-            out.append(trial_result(scene, pose)["outcome"])
+            out.append(trial_result(scene, pose, float(opening))["outcome"])
         if progress:
             progress(1)
     return out
@@ -192,8 +195,10 @@ def validate(grasps, obj, gripper, config: ValidationConfig | None = None, *, ph
     poses = np.asarray(grasps.poses[:k], dtype=float)
     check_poses(poses)
     flat = perturbed_poses(poses, pert).reshape(k * n, 4, 4)
+    openings = getattr(grasps, "openings", None)   # each grasp's pre-grasp opening, for its N trials
+    openings = None if openings is None else np.repeat(np.asarray(openings[:k], dtype=float), n)
     names = _run(flat, np.tile(pert.friction, k), np.tile(pert.mass_scale, k), obj, gripper, physics,
-                 protocol, config, progress)
+                 protocol, config, progress, openings)
     codes = np.array([OUTCOMES.index(x) for x in names]).reshape(k, n)
     counts = np.stack([(codes == i).sum(axis=1) for i in range(len(OUTCOMES))], axis=1)
     robust = counts[:, OUTCOMES.index("lifted")] / n

@@ -51,7 +51,7 @@ def _batched_fields(mjw, models) -> dict:
     return out
 
 
-def run_trials_warp(scene: Scene, poses, *, friction=None, mass_scale=None, device: str | None = None,
+def run_trials_warp(scene: Scene, poses, *, friction=None, mass_scale=None, openings=None, device: str | None = None,
                     nconmax: int = 48, njmax: int = 192, progress=None) -> list[dict]:
     """Execute and classify trials like `rollout.run_trials`, as one Warp batch on `device`
     (None: Warp's default, a GPU when there is one). Returns `classify` dicts in order."""
@@ -61,12 +61,14 @@ def run_trials_warp(scene: Scene, poses, *, friction=None, mass_scale=None, devi
     n = len(poses)
     friction = [None] * n if friction is None else np.asarray(friction, dtype=float)
     mass_scale = np.ones(n) if mass_scale is None else np.asarray(mass_scale, dtype=float)
+    openings = [None] * n if openings is None else np.asarray(openings, dtype=float).reshape(n)
     obj_q = start_pose(scene)
     if obj_q is None:
         from .batch import unstable_result
         return [unstable_result("object diverged while settling on the table") for _ in range(n)]
     scratch = mujoco.MjData(scene.model)
-    trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q) for i in range(n)]
+    trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q, openings[i])
+              for i in range(n)]
     host = copy.copy(trials[0].model)     # trial 0's values; the fields that differ are batched below
     host.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)   # unsupported; MJWarp never resets
     for t in trials:
