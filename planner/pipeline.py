@@ -92,11 +92,12 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "candidates": int(accepted.sum()),
         "candidate_voxels": int(len(np.unique(cands.voxel[accepted]))),
         "candidates_backed_off": int((accepted & (cands.backoff > 0)).sum()),   # the rest: the paper's own poses
-        "candidates_pregrasp": int((accepted & (cands.openings < gripper.max_opening)).sum()),  # not fully open
         "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS) if name},
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},
     }
+    if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
+        stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
                       candidates=cands, stats=stats)
 
