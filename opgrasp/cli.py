@@ -463,7 +463,8 @@ def cmd_view(args):
     if not 0 <= args.index < len(grasps):
         raise OpgraspError(f"--index {args.index} is out of range: the file holds {len(grasps)} grasps")
     view_trial(resolve_object(data["object"], base=Path(args.grasps).parent), gripper_from_dict(data["gripper"]),
-               grasps.poses[args.index], protocol=args.protocol or default_protocol(data))
+               grasps.poses[args.index], protocol=args.protocol or default_protocol(data),
+               opening=float(grasps.openings[args.index]))
     return 0
 
 

@@ -153,7 +153,8 @@ def render_grasp_file(grasps_path, index: int, out_path, *, protocol: str | None
         raise OpgraspError(f"--index {index} is out of range: {grasps_path} holds {len(grasps)} grasps")
     obj = resolve_object(data["object"], base=Path(grasps_path).parent)
     return render_trial(obj, gripper_from_dict(data["gripper"]), grasps.poses[int(index)], out_path,
-                        protocol=protocol or default_protocol(data), physics=physics, config=config, title=f"{obj.name} #{int(index)}")
+                        protocol=protocol or default_protocol(data), physics=physics, config=config, title=f"{obj.name} #{int(index)}",
+                        opening=float(grasps.openings[int(index)]))
 
 
 def render_still(obj, gripper, pose, path, *, protocol: str = "table", title: str = "", size=(320, 240)):

@@ -205,7 +205,7 @@ def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | N
             times.append(t)
             due[0] = t + step
 
-    rec = run_trial(scene, np.asarray(pose, dtype=float), on_sample=grab)
+    rec = run_trial(scene, np.asarray(pose, dtype=float), opening=opening, on_sample=grab)   # opening: pre-grasp, m
     if rec.time.size and (not times or times[-1] < rec.time[-1] - 1e-9):
         renderer.update_scene(scene.data, camera)          # the trial's final state, always shown
         frames.append(renderer.render().copy())
@@ -255,7 +255,7 @@ def _outcome_line(result: dict, title: str, protocol: str) -> str:
 
 
 def render_grasp(obj, gripper, pose, *, protocol: str = "table", physics: PhysicsConfig | None = None,
-                 config: RenderConfig | None = None, title: str = "", scene: Scene | None = None):
+                 config: RenderConfig | None = None, title: str = "", scene: Scene | None = None, opening=None):
     """Simulate one grasp `pose` (4x4, gripper -> object, m) and render it; None without GL.
 
     scene : a scene built with `decorate(config)` to reuse (else one is built); its protocol wins.
@@ -355,11 +355,12 @@ def _write_mp4(tmp: str, frames: np.ndarray, times: np.ndarray, config: RenderCo
 
 
 def render_trial(obj, gripper, pose, out_path, *, protocol: str = "table", physics: PhysicsConfig | None = None,
-                 config: RenderConfig | None = None, title: str = ""):
+                 config: RenderConfig | None = None, title: str = "", opening=None):
     """Render one grasp's trial into `out_path` (.gif, .mp4 or .png); returns the Rendering or None (no GL)."""
     config = config or RenderConfig()
     out_path = check_output(out_path)       # before the trial is run
-    rendering = render_grasp(obj, gripper, pose, protocol=protocol, physics=physics, config=config, title=title)
+    rendering = render_grasp(obj, gripper, pose, protocol=protocol, physics=physics, config=config, title=title,
+                             opening=opening)
     if rendering is not None:
         rendering.path = write_frames(out_path, rendering.frames, rendering.times, config)
     return rendering

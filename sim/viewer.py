@@ -31,7 +31,7 @@ def viewer_scene(obj, gripper, *, physics: PhysicsConfig | None = None, protocol
 
 
 def view_trial(obj, gripper, pose, *, physics: PhysicsConfig | None = None, protocol: str = "table",
-               realtime: float = 1.0) -> dict:
+               realtime: float = 1.0, opening=None) -> dict:
     """Run one trial of `pose` (4x4, gripper -> object) in the passive viewer, then return its result.
 
     The trial runs exactly as in a batch; the viewer is synced after every recorded sample.
@@ -57,7 +57,7 @@ def view_trial(obj, gripper, pose, *, physics: PhysicsConfig | None = None, prot
             if lag > 0:
                 time.sleep(lag)
 
-        rec = run_trial(scene, np.asarray(pose, dtype=float), on_sample=sync)
+        rec = run_trial(scene, np.asarray(pose, dtype=float), opening=opening, on_sample=sync)   # pre-grasp, m
         while viewer.is_running():
             viewer.sync()
             time.sleep(0.05)
