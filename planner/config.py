@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from opgrasp.errors import OpgraspError
 
 DEG = math.pi / 180.0
+PREGRASP_ORDERS = ("open_first", "pregrasp_first", "pregrasp_only")
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,9 @@ class PlannerConfig:
     # (sim/validate.py) puts a plate 2 sigma = 5 mm off along the closing axis, and its 5 deg sigma
     # tilt swings the plate's tip 25 mm x sin 5 deg = 2.2 mm more. None: always fully open (the paper).
     pregrasp_margin: float | None = 0.020
-    # True: every pose is tried fully open first, the pre-grasp opening only where that fails.
-    # False: every pose approaches at its pre-grasp opening.
-    pregrasp_fallback: bool = True
+    # Which opening a pose tries first: "open_first" (fully open, the pre-grasp opening where that
+    # fails), "pregrasp_first" (the reverse), "pregrasp_only" (never fully open).
+    pregrasp_order: str = "open_first"
     # approach cone (ax, ay, az, half-angle rad): accept only approaches within it. None: any.
     approach_cone: tuple | None = None
     # -- ranking (step 5)
@@ -146,6 +147,8 @@ class PlannerConfig:
             raise OpgraspError("approach cone must be an axis and a half-angle in (0, 180] deg")
         if self.pregrasp_margin is not None and not self.pregrasp_margin >= 0:
             raise OpgraspError(f"pre-grasp margin must be >= 0 m (or None: fully open), got {self.pregrasp_margin}")
+        if self.pregrasp_order not in PREGRASP_ORDERS:
+            raise OpgraspError(f"pre-grasp order must be one of {', '.join(PREGRASP_ORDERS)}, got {self.pregrasp_order!r}")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
 

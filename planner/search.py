@@ -282,23 +282,25 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     poses = poses.reshape(-1, 4, 4)
     all_widths, areas = np.repeat(widths, steps), areas.reshape(-1, 2)
     args = (points, normals, grid, kdtree, voxels.occupied_centers, gripper, config)
-    openings = np.full(len(poses), float(gripper.max_opening))
+    full = np.full(len(poses), float(gripper.max_opening))
     narrow = pregrasp_opening(all_widths, gripper, config.pregrasp_margin)
-    if config.pregrasp_margin is not None and not config.pregrasp_fallback:
-        openings = narrow                # every pose approaches at its pre-grasp opening
-    out_poses, out_areas, out_reason, backoff = _clear_poses(poses, all_widths, areas, reason, openings, *args)
-    if config.pregrasp_margin is not None and config.pregrasp_fallback:
-        # Issue 9: a pose the fully open hand cannot clear (its lower plate under the table on a
-        # slanted face, its inner plate against the far side of a donut's hole) is searched again
-        # with the plates at the pre-grasp opening; back-offs included.
+    # Issue 9: the plates at the pre-grasp opening clear where fully open ones cannot (the lower
+    # plate under the table on a slanted face, the inner plate against the far side of a donut's
+    # hole); `pregrasp_order` says which opening a pose tries first and whether it tries the other.
+    order = "open" if config.pregrasp_margin is None else config.pregrasp_order
+    first, second = {"open": (full, None), "open_first": (full, narrow), "pregrasp_first": (narrow, full),
+                     "pregrasp_only": (narrow, None)}[order]
+    openings = first.copy()
+    out_poses, out_areas, out_reason, backoff = _clear_poses(poses, all_widths, areas, reason, first, *args)
+    if second is not None:        # rejected poses again at the other opening, back-offs included
         retry = np.flatnonzero((out_reason != 0) & (out_reason != Reason.WIDTH) & (out_reason != Reason.CONE)
                                & (narrow < gripper.max_opening))
-        p2, a2, r2, b2 = _clear_poses(poses[retry], all_widths[retry], areas[retry], reason[retry], narrow[retry],
+        p2, a2, r2, b2 = _clear_poses(poses[retry], all_widths[retry], areas[retry], reason[retry], second[retry],
                                       *args)
         ok = r2 == 0
         got = retry[ok]
         out_poses[got], out_areas[got], out_reason[got], backoff[got] = p2[ok], a2[ok], 0, b2[ok]
-        openings[got] = narrow[got]
+        openings[got] = second[got]
     return Candidates(poses=out_poses, widths=all_widths, areas=out_areas, voxel=np.repeat(idx, steps),
                       reason=out_reason, backoff=backoff, openings=openings)
 
