@@ -88,16 +88,23 @@ class PlannerConfig:
     # under it: (0, 0, 1, 0)); the hand must stay on that side on its way in. None: no support.
     support_plane: tuple | None = None
     support_margin: float = 0.002       # m, hand clearance above the support
-    # Pre-grasp opening (issue 9, our addition): a pose the fully open hand cannot clear is searched
-    # again with the plates opened to width + `pregrasp_margin` (at most the full opening), as a
+    # Pre-grasp opening (issue 9, our addition): the clearance tests may put the plates at width +
+    # `pregrasp_margin` (at most the full opening) instead of fully open (`pregrasp_order`), as a
     # real gripper is commanded to a pre-grasp width before it moves in; the grasp file carries it
-    # and the simulator opens the pads to it. 15 mm = 7.5 mm per side: the validator's hand error
-    # (sim/validate.py) puts a plate 2 sigma = 5 mm off along the closing axis, and its 5 deg sigma
-    # tilt swings the plate's tip 25 mm x sin 5 deg = 2.2 mm more. None: always fully open (the paper).
+    # and the simulator opens the pads to it. 20 mm = 10 mm per side: the validator's hand error
+    # (sim/validate.py) puts a plate 2 sigma = 5 mm off along the closing axis, its 5 deg sigma tilt
+    # swings the plate's tip 25 mm x sin 5 deg = 2.2 mm more, and the voxel-centre width reads a
+    # curved face narrower than it is (the donut's 28 mm tube: 21-28 mm). Measured on the everyday
+    # set (candidates at 5/10/15/20/25 mm, open_first): hex_bar 0/2/21/51/28, donut 0/0/0/7/4.
+    # None: always fully open (the paper).
     pregrasp_margin: float | None = 0.020
     # Which opening a pose tries first: "open_first" (fully open, the pre-grasp opening where that
-    # fails), "pregrasp_first" (the reverse), "pregrasp_only" (never fully open).
-    pregrasp_order: str = "open_first"
+    # fails), "pregrasp_first" (the reverse), "pregrasp_only" (never fully open). Measured (table,
+    # best 10, experiments/results/everyday/README.md): pregrasp_first gave the best top-10 on the
+    # everyday set (87.4 % validated, 82.5 % not; open_first 85.6 / 80.5 %) and on 200 random_urdfs
+    # (87.0 %; open_first 86.2 %), keeping open_first's coverage (pregrasp_only lost one object):
+    # an opening that clears at back-off 0 keeps the pads centred on the contact.
+    pregrasp_order: str = "pregrasp_first"
     # approach cone (ax, ay, az, half-angle rad): accept only approaches within it. None: any.
     approach_cone: tuple | None = None
     # -- ranking (step 5)

@@ -10,10 +10,11 @@ rotations carry the candidates with it.
 
 Clearance (the paper leaves it out; physics needs it): the hand comes in along +z with the
 plates open at `max_opening`, so any part of the object in the palm's footprint behind the pads,
-or in the plates' slabs anywhere up to the pads' front edge, would be hit on the way in. A pose
-that fails fully open (all its back-offs included) is searched again with the plates at its
-pre-grasp opening, width + `pregrasp_margin` (issue 9; the palm keeps its width); the pose's
-`openings` entry says which the hand needs, and the simulator opens the pads to it.
+or in the plates' slabs anywhere up to the pads' front edge, would be hit on the way in. Issue 9:
+the plates may instead be at the pose's pre-grasp opening, width + `pregrasp_margin` (the palm
+keeps its width); a pose is searched (back-offs included) at the opening `pregrasp_order` puts
+first, and where it fails there at the other. Its `openings` entry says which it got; the grasp
+file carries it and the simulator opens the pads to it.
 Closing, a plate sweeps from its open position to the contact face: an obstacle there is a plate
 hit too. The object is represented by the mean points of all occupied voxels, and the hand is
 grown by `clearance_margin` for it. Rejected poses are retried backed off along -approach
