@@ -1,0 +1,74 @@
+"""Planner time and candidates on the everyday set: the fully open hand against each pre-grasp order
+(issue 9), same run.
+
+    python -m opgrasp.experiments.bench_pregrasp [-o experiments/results/everyday/bench_pregrasp.json]
+
+Per object: the best of `--repeat` plans of the same seeded cloud (seed 0, table as support), all
+configs interleaved so that machine load hits them alike; numpy/BLAS threads pinned to 1.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from opgrasp.machine import machine_info
+from opgrasp.planner.cloud import sample_cloud
+from opgrasp.planner.config import PREGRASP_ORDERS, PlannerConfig, SamplingConfig
+from opgrasp.planner.everyday import everyday_names, load_everyday
+from opgrasp.planner.pipeline import plan_cloud
+
+TABLE = (0.0, 0.0, 1.0, 0.0)
+
+
+def configs() -> dict:
+    base = dataclasses.replace(PlannerConfig(), support_plane=TABLE)
+    out = {"fully_open": dataclasses.replace(base, pregrasp_margin=None)}
+    out.update({order: dataclasses.replace(base, pregrasp_order=order) for order in PREGRASP_ORDERS})
+    return out
+
+
+def bench(repeat: int = 3, names=None) -> dict:
+    cfgs = configs()
+    rows = []
+    for name in names or everyday_names():
+        obj = load_everyday(name)
+        cloud = sample_cloud(obj.mesh, SamplingConfig(), seed=0)
+        best = {k: None for k in cfgs}
+        for _ in range(repeat):
+            for key, config in cfgs.items():
+                r = plan_cloud(cloud, config=config, center_of_mass=obj.center_of_mass, mass=obj.mass)
+                if best[key] is None or r.stats["seconds"]["total"] < best[key].stats["seconds"]["total"]:
+                    best[key] = r
+        rows.append({"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"],
+                                          "candidates_pregrasp": r.stats.get("candidates_pregrasp", 0)}
+                                      for k, r in best.items()}})
+    total = {k: round(sum(row[k]["seconds"]["total"] for row in rows), 4) for k in cfgs}
+    search = {k: round(sum(row[k]["seconds"]["search"] for row in rows), 4) for k in cfgs}
+    covered = {k: sum(row[k]["candidates"] > 0 for row in rows) for k in cfgs}
+    return {"format": "opgrasp.bench_pregrasp/1", "repeat": repeat, "total_seconds": total,
+            "search_seconds": search, "objects_with_candidates": covered,
+            "load_average": list(os.getloadavg()), "objects": rows, "machine": machine_info()}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("-o", "--output", default="experiments/results/everyday/bench_pregrasp.json")
+    p.add_argument("--repeat", type=int, default=3)
+    args = p.parse_args(argv)
+    out = bench(args.repeat)
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.output).write_text(json.dumps(out, indent=1))
+    print(json.dumps({k: out[k] for k in ("total_seconds", "search_seconds", "objects_with_candidates",
+                                          "load_average")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
