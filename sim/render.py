@@ -190,8 +190,9 @@ def gl_available() -> bool:
     return True
 
 
-def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | None = None):
-    """Run one trial, grabbing a frame every 1/fps of simulated time; returns (raw, times, record)."""
+def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | None = None, opening=None):
+    """Run one trial (pads `opening` m apart on the way in, None fully open), grabbing a frame every
+    1/fps of simulated time; returns (raw, times, record)."""
     config = config or RenderConfig()
     frames, times = [], []
     step = 1.0 / config.fps
@@ -205,7 +206,7 @@ def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | N
             times.append(t)
             due[0] = t + step
 
-    rec = run_trial(scene, np.asarray(pose, dtype=float), opening=opening, on_sample=grab)   # opening: pre-grasp, m
+    rec = run_trial(scene, np.asarray(pose, dtype=float), opening=opening, on_sample=grab)
     if rec.time.size and (not times or times[-1] < rec.time[-1] - 1e-9):
         renderer.update_scene(scene.data, camera)          # the trial's final state, always shown
         frames.append(renderer.render().copy())
@@ -269,7 +270,7 @@ def render_grasp(obj, gripper, pose, *, protocol: str = "table", physics: Physic
         return None
     try:
         camera = frame_camera(scene, pose, obj.mesh, config)
-        raw, times, rec = capture_trial(scene, pose, renderer, camera, config)
+        raw, times, rec = capture_trial(scene, pose, renderer, camera, config, opening)
     finally:
         renderer.close()
     result = classify(rec, scene.physics)
