@@ -56,8 +56,9 @@ class Candidates:
         name is REASONS[reason])
     backoff : (k,) float, m, how far the accepted hand was moved back along -approach (0: the
         paper's pose, pads centred on the contact)
-    openings : (k,) float, m, the plates' separation on the way in: the full opening, or the
-        pre-grasp opening (width + `pregrasp_margin`) a pose needed to clear (issue 9)
+    openings : (k,) float, m, the plates' separation on the way in at which the pose was
+        accepted: the full opening or its pre-grasp opening, width + `pregrasp_margin` (issue 9;
+        a rejected pose: the opening `pregrasp_order` tries first)
     """
 
     poses: np.ndarray
