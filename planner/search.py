@@ -160,12 +160,24 @@ def hand_corners(poses: np.ndarray, gripper: Gripper, openings: np.ndarray | Non
     return np.einsum("kij,kcj->kci", poses[:, :3, :3], corners) + poses[:, None, :3, 3]
 
 
+def hand_heights(poses: np.ndarray, gripper: Gripper, normal: np.ndarray, openings: np.ndarray | None = None):
+    """(k, c) normal . p of the points spanning the hand's hull (`hand_corners`), object frame.
+    With openings, as (R^T n) . c + n . t by one matrix product (no per-pose corner arrays)."""
+    if openings is None:
+        return hand_corners(poses, gripper) @ normal
+    local = np.einsum("kji,j->ki", poses[:, :3, :3], normal)            # R^T n, gripper frame
+    closed = hand_hull_corners(gripper, np.zeros(1))[0]                 # plates at opening 0
+    sign = np.concatenate([np.zeros(8), np.repeat([-1.0, 1.0], 8)])     # palm, -x plate, +x plate
+    return (local @ closed.T + (poses[:, :3, 3] @ normal)[:, None]
+            + 0.5 * np.asarray(openings, dtype=float)[:, None] * local[:, :1] * sign[None, :])
+
+
 def support_violations(poses: np.ndarray, gripper: Gripper, plane, margin: float,
                        openings: np.ndarray | None = None) -> np.ndarray:
     """(k,) True where the hand would cross the support plane: a corner below it at the grasp, or
     an approach from the support's side (the hand then sweeps through the support on its way in)."""
     n, d = np.asarray(plane[:3], dtype=float), float(plane[3])
-    below = (hand_corners(poses, gripper, openings) @ n < d + margin).any(axis=1)
+    below = (hand_heights(poses, gripper, n, openings) < d + margin).any(axis=1)
     from_below = poses[:, :3, 2] @ n > 1e-9
     return below | from_below
 
@@ -242,7 +254,7 @@ def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals,
     n, d = np.asarray(config.support_plane[:3], dtype=float), float(config.support_plane[3])
     retry = np.flatnonzero(np.isin(reason, _RETRIED))
     down = -(poses[retry, :3, 2] @ n)                 # how fast backing off lifts the hand
-    lowest = (hand_corners(poses[retry], gripper, None if openings is None else openings[retry]) @ n).min(axis=1) - d
+    lowest = hand_heights(poses[retry], gripper, n, None if openings is None else openings[retry]).min(axis=1) - d
     distance = (config.support_margin + 1e-4 - lowest) / np.maximum(down, 1e-9)
     fit = (down > 0.5) & (distance > 0) & (distance <= config.support_backoff_max * gripper.finger_length)
     _accept_shifted(retry[fit], distance[fit], poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
