@@ -4,8 +4,8 @@ both, used by the search's clearance test, the antipodal baseline and the simula
 Gripper frame (DESIGN.md): +z approach, +x closing, origin midway between the pad faces. The hand
 is three boxes: the palm behind the plates, as wide as the fully open hand whatever the opening
 (it is rigid), and two plates whose inner faces sit at x = -/+ opening / 2: fully open, or a
-pre-grasp opening (issue 9, `pregrasp_opening`). `grow` enlarges the boxes outward, backward and at the palm's front by a margin, but
-not at the plates' inner faces, which touch the object.
+pre-grasp opening (issue 9, `pregrasp_opening`). `grow` enlarges the boxes outward, backward and
+at the palm's front by a margin, but not at the plates' inner faces, which touch the object.
 """
 from __future__ import annotations
 

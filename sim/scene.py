@@ -15,7 +15,9 @@ Pads: two boxes on slide joints along the hand's closing axis (+x), coupled by a
 (symmetric, as a rack-and-pinion plate gripper; two independent force-limited pads would let a
 sideways pull carry object and pads along x). One `intvelocity` actuator on the tendon
 q_neg + q_pos ramps its target past contact; its force bound is the grip force, which acts on
-each pad, so each pad squeezes with exactly `grip_force` once closed (MuJoCo tuning guide).
+each pad, so each pad squeezes with exactly `grip_force` once closed (MuJoCo tuning guide). A trial may start
+the pads part-closed at the grasp's pre-grasp opening (`set_pregrasp`, issue 9), as a real
+gripper is commanded to a width before it moves in.
 
 Each pad is a box that touches through four small spheres standing 0.5 mm proud of its face at
 its quarter-centres (`PhysicsConfig.pad_points`; why: `_PAD_POINTS_WHY` below, tests/test_slip.py).
@@ -94,6 +96,25 @@ def set_hand_orientation(scene: Scene, rotation: np.ndarray) -> None:
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=float).ravel())
     scene.model.body_quat[scene.hand_body] = quat
     mujoco.mj_setConst(scene.model, scene.data)
+
+
+def pregrasp_pad_travel(scene: Scene, opening=None) -> float:
+    """m, how far each pad starts closed from fully open so that the pads are `opening` apart as
+    the hand comes in (a pre-grasp opening, issue 9); None or >= the full opening: 0 (fully open).
+    Clipped to the pad slides' range."""
+    full = float(scene.gripper.max_opening)
+    if opening is None or not np.isfinite(opening) or opening >= full:
+        return 0.0
+    return float(np.clip(0.5 * (full - float(opening)), 0.0, 0.5 * full - 0.0005))
+
+
+def set_pregrasp(scene: Scene, model, data, opening=None) -> None:
+    """Open the pads of `data` (after mj_resetData, before mj_forward) to `opening` m: each pad's
+    slide and the grip's integrated target (q_neg + q_pos) start at the pre-grasp travel."""
+    travel = pregrasp_pad_travel(scene, opening)
+    if travel > 0:
+        data.qpos[scene.pad_qpos] = travel
+        data.act[model.actuator_actadr[scene.pad_act]] = 2.0 * travel
 
 
 def _principal_inertia(mesh, mass: float):
@@ -258,25 +279,6 @@ def _add_object(spec: mujoco.MjSpec, obj, physics: PhysicsConfig):
 # for a square), so however the solver shares the load the torque stays near mu F r_bar, and a
 # sphere meets a mesh at exactly one point whatever the decomposition. The pad box, 0.5 mm behind
 # their tips, still takes edges, curved faces and small features that miss the points.
-def pregrasp_pad_travel(scene: Scene, opening=None) -> float:
-    """m, how far each pad starts closed from fully open so that the pads are `opening` apart as
-    the hand comes in (a pre-grasp opening, issue 9); None or >= the full opening: 0 (fully open).
-    Clipped to the pad slides' range."""
-    full = float(scene.gripper.max_opening)
-    if opening is None or not np.isfinite(opening) or opening >= full:
-        return 0.0
-    return float(np.clip(0.5 * (full - float(opening)), 0.0, 0.5 * full - 0.0005))
-
-
-def set_pregrasp(scene: Scene, model, data, opening=None) -> None:
-    """Open the pads of `data` (after mj_resetData, before mj_forward) to `opening` m: each pad's
-    slide and the grip's integrated target (q_neg + q_pos) start at the pre-grasp travel."""
-    travel = pregrasp_pad_travel(scene, opening)
-    if travel > 0:
-        data.qpos[scene.pad_qpos] = travel
-        data.act[model.actuator_actadr[scene.pad_act]] = 2.0 * travel
-
-
 def _tile_centres(half: float, n: int) -> np.ndarray:
     """Centres of n equal tiles along [-half, half]."""
     return (2.0 * np.arange(n) + 1.0 - n) * half / n

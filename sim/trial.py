@@ -1,7 +1,8 @@
 """Step one grasp trial under a protocol and record its state (no judging: see outcome.py).
 
 `table`: the object rests on the table (settled once per scene); the hand starts
-`approach_distance` back along -approach, moves in, closes the pads, lifts by `lift_height`
+`approach_distance` back along -approach with the pads at the grasp's pre-grasp opening (fully
+open when it has none), moves in, closes the pads, lifts by `lift_height`
 along world +z and holds. `float`: no table, gravity off while the hand approaches and closes,
 then gravity on, hold, and pulls of `pull_factor` x weight along each of `pull_directions`
 (DexGraspBench / GraspDataGen style).
