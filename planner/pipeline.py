@@ -79,7 +79,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     grasps = GraspSet(poses=cands.poses[order], widths=cands.widths[order], contact_areas=cands.areas[order],
                       scores=scores[order], shapes=np.array(LABEL_NAMES, dtype=object)[voxels.labels[cands.voxel[order]]],
                       accepted=cands.accepted[order],
-                      reasons=np.array(REASONS, dtype=object)[cands.reason[order]])
+                      reasons=np.array(REASONS, dtype=object)[cands.reason[order]], openings=cands.openings[order])
     t5 = time.perf_counter()
     seconds.update(hough=t1 - t0, voxels=t2 - t1, pruning=t3 - t2, search=t4 - t3, rank=t5 - t4, total=t5 - t0)
     accepted = cands.accepted
@@ -96,6 +96,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},
     }
+    if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
+        stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
                       candidates=cands, stats=stats)
 

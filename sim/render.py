@@ -190,8 +190,9 @@ def gl_available() -> bool:
     return True
 
 
-def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | None = None):
-    """Run one trial, grabbing a frame every 1/fps of simulated time; returns (raw, times, record)."""
+def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | None = None, opening=None):
+    """Run one trial (pads `opening` m apart on the way in, None fully open), grabbing a frame every
+    1/fps of simulated time; returns (raw, times, record)."""
     config = config or RenderConfig()
     frames, times = [], []
     step = 1.0 / config.fps
@@ -205,7 +206,7 @@ def capture_trial(scene: Scene, pose, renderer, camera, config: RenderConfig | N
             times.append(t)
             due[0] = t + step
 
-    rec = run_trial(scene, np.asarray(pose, dtype=float), on_sample=grab)
+    rec = run_trial(scene, np.asarray(pose, dtype=float), opening=opening, on_sample=grab)
     if rec.time.size and (not times or times[-1] < rec.time[-1] - 1e-9):
         renderer.update_scene(scene.data, camera)          # the trial's final state, always shown
         frames.append(renderer.render().copy())
@@ -255,7 +256,7 @@ def _outcome_line(result: dict, title: str, protocol: str) -> str:
 
 
 def render_grasp(obj, gripper, pose, *, protocol: str = "table", physics: PhysicsConfig | None = None,
-                 config: RenderConfig | None = None, title: str = "", scene: Scene | None = None):
+                 config: RenderConfig | None = None, title: str = "", scene: Scene | None = None, opening=None):
     """Simulate one grasp `pose` (4x4, gripper -> object, m) and render it; None without GL.
 
     scene : a scene built with `decorate(config)` to reuse (else one is built); its protocol wins.
@@ -269,7 +270,7 @@ def render_grasp(obj, gripper, pose, *, protocol: str = "table", physics: Physic
         return None
     try:
         camera = frame_camera(scene, pose, obj.mesh, config)
-        raw, times, rec = capture_trial(scene, pose, renderer, camera, config)
+        raw, times, rec = capture_trial(scene, pose, renderer, camera, config, opening)
     finally:
         renderer.close()
     result = classify(rec, scene.physics)
@@ -355,11 +356,12 @@ def _write_mp4(tmp: str, frames: np.ndarray, times: np.ndarray, config: RenderCo
 
 
 def render_trial(obj, gripper, pose, out_path, *, protocol: str = "table", physics: PhysicsConfig | None = None,
-                 config: RenderConfig | None = None, title: str = ""):
+                 config: RenderConfig | None = None, title: str = "", opening=None):
     """Render one grasp's trial into `out_path` (.gif, .mp4 or .png); returns the Rendering or None (no GL)."""
     config = config or RenderConfig()
     out_path = check_output(out_path)       # before the trial is run
-    rendering = render_grasp(obj, gripper, pose, protocol=protocol, physics=physics, config=config, title=title)
+    rendering = render_grasp(obj, gripper, pose, protocol=protocol, physics=physics, config=config, title=title,
+                             opening=opening)
     if rendering is not None:
         rendering.path = write_frames(out_path, rendering.frames, rendering.times, config)
     return rendering

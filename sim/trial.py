@@ -1,7 +1,8 @@
 """Step one grasp trial under a protocol and record its state (no judging: see outcome.py).
 
 `table`: the object rests on the table (settled once per scene); the hand starts
-`approach_distance` back along -approach, moves in, closes the pads, lifts by `lift_height`
+`approach_distance` back along -approach with the pads at the grasp's pre-grasp opening (fully
+open when it has none), moves in, closes the pads, lifts by `lift_height`
 along world +z and holds. `float`: no table, gravity off while the hand approaches and closes,
 then gravity on, hold, and pulls of `pull_factor` x weight along each of `pull_directions`
 (DexGraspBench / GraspDataGen style).
@@ -21,7 +22,7 @@ import numpy as np
 from opgrasp.errors import OpgraspError
 
 from .scene import (GRAVITY, ROLE_OBJECT, ROLE_PAD_NEG, ROLE_PAD_POS, ROLE_PALM, ROLE_TABLE, Scene,
-                    set_hand_orientation)
+                    set_hand_orientation, set_pregrasp)
 
 # Phase ids recorded with every sample.
 START, APPROACH, CLOSE, SQUEEZE, LIFT, HOLD, PULL = range(7)
@@ -225,8 +226,11 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return mat.reshape(3, 3)
 
 
-def run_trial(scene: Scene, pose, *, on_sample=None) -> TrialRecord:
+def run_trial(scene: Scene, pose, *, opening=None, on_sample=None) -> TrialRecord:
     """Execute one grasp `pose` ((4, 4), gripper -> object frame, m) in `scene`; returns the record.
+
+    opening : m, the pads' separation as the hand comes in (the grasp's pre-grasp opening, issue
+    9); None or inf: fully open.
 
     `on_sample(scene)`, if given, is called after every recorded sample (the viewer syncs there).
     """
@@ -258,6 +262,7 @@ def run_trial(scene: Scene, pose, *, on_sample=None) -> TrialRecord:
     d.qpos[s.hand_qpos] = q_start
     d.act[hand_act] = q_start
     d.qpos[s.object_qpos:s.object_qpos + 7] = obj_q
+    set_pregrasp(s, m, d, opening)
     mujoco.mj_forward(m, d)
 
     n_close, n_squeeze = p.steps(p.close_time), p.steps(p.squeeze_time)
