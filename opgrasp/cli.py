@@ -87,6 +87,9 @@ def _add_input(p) -> None:
     p.add_argument("--preset", choices=("everyday", "paper"), default="everyday",
                    help="everyday (default): thin walls, slabs and handles, torque-aware ranking; paper: "
                         "the paper's pipeline exactly (PlannerConfig.paper())")
+    p.add_argument("--pregrasp-mm", type=_pregrasp_mm, metavar="MM|open",
+                   help="open the plates to the grasp's width + MM before the approach, or 'open': "
+                        "fully open, as the paper (default: 20 with --preset everyday, open with paper)")
     p.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (paper: 10)")
     p.add_argument("--rotation-step-deg", type=float, default=45.0, help="hand rotation step about the normal, degrees, in (0, 360] (paper: 45)")
     p.add_argument("--min-contact-area", type=float, default=0.5, help="contact-area threshold as a fraction of the pad (default 0.5)")
@@ -207,9 +210,25 @@ def _check_plan_numbers(args) -> None:
         raise OpgraspError(f"--scale must be a finite number > 0, got {args.scale}")
 
 
+def _pregrasp_mm(text: str):
+    """'open' (None: fully open) or a margin in mm >= 0, as argparse's type."""
+    if text.strip().lower() == "open":
+        return "open"
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a margin in mm >= 0 or 'open', got '{text}'")
+    return value
+
+
 def _planner_config(args):
     from opgrasp.planner.config import PlannerConfig
     base = PlannerConfig.paper() if getattr(args, "preset", "everyday") == "paper" else PlannerConfig()
+    pregrasp = getattr(args, "pregrasp_mm", None)
+    if pregrasp is not None:
+        base = dataclasses.replace(base, pregrasp_margin=None if pregrasp == "open" else pregrasp / 1000)
     return dataclasses.replace(base, voxel_size=args.voxel_mm / 1000,
                                rotation_step=args.rotation_step_deg * DEG,
                                min_contact_area_frac=args.min_contact_area,

@@ -163,3 +163,18 @@ def test_paper_preset_keeps_the_fully_open_hand():
         (1152, 325, 329, 244)
     assert "candidates_pregrasp" not in st
     np.testing.assert_array_equal(job.grasps.openings, np.full(len(job.grasps), 0.1))
+
+
+def test_cli_pregrasp_flag_sets_the_margin_or_the_fully_open_hand(tmp_path, capsys):
+    from opgrasp.cli import main
+    out = {}
+    for flag in ("open", "20"):
+        path = tmp_path / f"hex_{flag}.json"
+        assert main(["plan", "--object", "everyday:hex_bar", "--pregrasp-mm", flag, "-o", str(path)]) == 0
+        out[flag] = json.loads(path.read_text())
+    assert out["open"]["planner"]["pregrasp_margin"] is None and out["open"]["grasps"] == []
+    assert out["20"]["planner"]["pregrasp_margin"] == pytest.approx(0.020) and len(out["20"]["grasps"]) > 0
+    with pytest.raises(SystemExit) as exc:
+        main(["plan", "--object", "everyday:hex_bar", "--pregrasp-mm", "-3", "-o", str(tmp_path / "x.json")])
+    assert exc.value.code == 2 and "must be a margin in mm >= 0 or 'open'" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
