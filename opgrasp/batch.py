@@ -120,7 +120,7 @@ def load_indexed(index: Path, name: str):
 def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int | None = None,
                    sample: int | None = None, seed: int = 0, gripper: str = "plate",
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
-                   validate_trials: int = 8) -> dict:
+                   validate_trials: int = 8, validate_max: int | None = None) -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -152,7 +152,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
            "physics": physics_dict(resolve(None, load_gripper(gripper)))}
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
         from opgrasp.sim.validate import ValidationConfig
-        vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed))
+        vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
+                              **({} if validate_max is None else {"max_candidates": int(validate_max)}))
         out["validate"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(vc).items()}
     return out
 
@@ -212,7 +213,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
                      or ((0.0, 0.0, 1.0, config.table_z) if getattr(config, "table_z", None) is not None else None))
     grasp_file = grasp_file_dict(grasps, obj.to_dict(), gripper.to_dict(), planner_info, stats, support_plane)
     physics = resolve(None, gripper)
-    validate_seconds = None
+    validate_seconds, validated = None, {}
     if settings.get("validate") and len(grasps) and error is None:
         from opgrasp.sim.validate import ValidationConfig, annotate_grasp_file, reorder, validate
         tv = time.perf_counter()
@@ -221,6 +222,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
                                                                      for k, v in settings["validate"].items()}),
                            physics=physics, protocol=settings["protocol"])
             grasp_file, grasps = annotate_grasp_file(grasp_file, val), reorder(grasps, val)
+            validated = {"validated": len(val.trials), "validate_trials": int(val.trials.sum())}
         except Exception as exc:   # noqa: BLE001  (the object's failure is its row, the batch goes on)
             error = _message(exc)
         validate_seconds = round(time.perf_counter() - tv, 4)
@@ -240,6 +242,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     row["points"] = int(sampling.points_count)
     if validate_seconds is not None:
         row["validate_seconds"] = validate_seconds
+        row.update(validated)
     results = {**results_dict(f"{name}.grasps.json", settings["protocol"], settings["top"], obj, gripper, physics,
                               trials, sim_seconds, 1),
                "batch": {"settings": settings, "sampling": config_to_dict(sampling), "row": row}}
@@ -398,7 +401,7 @@ def _ray(jobs, workers: int, address):
 def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "table", top: int | None = None,
               workers: int = 1, seed: int = 0, sample: int | None = None, support: bool | None = None,
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
-              validate: int | None = None, validate_trials: int = 8) -> dict:
+              validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -413,7 +416,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     progress : progress(row) once per object as it finishes; rows resumed from an earlier run come
         first, with row["resumed"] True
     validate : validate the K best grasps of each object under `validate_trials` perturbations and
-        simulate in the validated order (sim/validate.py); None: the planner's order
+        simulate in the validated order (sim/validate.py); None: the planner's order; further chunks
+        of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
@@ -421,7 +425,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     load_gripper(gripper)     # a wrong name fails here, before any object is planned
     settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed,
                               support=support, scale=scale, gripper=gripper, validate=validate,
-                              validate_trials=validate_trials)
+                              validate_trials=validate_trials, validate_max=validate_max)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:

@@ -54,6 +54,9 @@ def validation_flags(p, default=None) -> None:
                    help="execute the K best candidates under N perturbations each and order them by robust "
                         "success" + (f" (default {default})" if default else ""))
     p.add_argument("--validate-trials", type=_positive_int, metavar="N", default=8, help="perturbed trials per candidate (default 8)")
+    p.add_argument("--validate-max", type=_positive_int, metavar="M", default=None,
+                   help="validate further chunks of K while fewer than 10 grasps reach the success bar, up to M "
+                        "candidates (default: ValidationConfig's 60; M = K: only the K best)")
     if default:
         p.add_argument("--no-validate", dest="validate", action="store_const", const=None,
                        help="keep the planner's order; no validation trials")
@@ -298,7 +301,9 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
                            "or pass --no-validate")
     protocol = protocol or default_protocol(data)       # the table rule: validate where it will be used
     config = ValidationConfig(top=args.validate, trials=args.validate_trials, seed=args.seed,
-                              threads=getattr(args, "workers", 1))
+                              threads=getattr(args, "workers", 1),
+                              **({} if getattr(args, "validate_max", None) is None
+                                 else {"max_candidates": args.validate_max}))
     obj = resolve_object(job.object_info)
     bar = _progress(min(config.top, len(job.grasps)) * config.trials, f"validating ({protocol})")
     try:
@@ -541,7 +546,7 @@ def cmd_batch(args) -> int:
                             top=None if args.all else args.top, workers=args.workers, seed=args.seed,
                             sample=args.sample, support=args.support, scale=args.scale, use_ray=args.ray,
                             progress=bar, gripper=args.gripper, validate=args.validate,
-                            validate_trials=args.validate_trials)
+                            validate_trials=args.validate_trials, validate_max=args.validate_max)
     finally:
         bar.close()
     print(summary_table(summary))

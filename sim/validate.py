@@ -29,14 +29,30 @@ from .outcome import OUTCOMES
 
 DEG = math.pi / 180.0
 ENGINES = ("rollout", "step", "warp")
+ORDERS = ("wilson", "mean")
+NOMINALS = ("gate", "count", "off")
+LIFTED = OUTCOMES.index("lifted")
 
 
 @dataclass(frozen=True)
 class ValidationConfig:
-    """How many candidates, how many perturbed trials each, and the perturbation ranges (SI)."""
+    """How many candidates, how many perturbed trials each, the perturbation ranges (SI), and the
+    adaptive rule: validate chunks of `top` candidates, best first, until `target` of them reach
+    `success_bar` or `max_candidates` have been validated; order them by `order`."""
 
-    top: int = 20                        # K: the best K candidates are validated (issue 9: 20)
+    top: int = 20                        # K: the best K candidates are validated first (issue 9: 20), and
+    #                                      each further chunk is K more
     trials: int = 8                      # N: perturbed trials per candidate (issue 9: 8)
+    target: int = 10                     # stop once this many validated grasps reach success_bar (top-10)
+    success_bar: float = 0.75            # robust success a grasp needs to count towards `target`
+    max_candidates: int = 60             # cap on validated candidates (= top: no further chunks)
+    order: str = "wilson"                # wilson: Wilson lower bound of robust success (z = wilson_z);
+    #                                      mean: robust success itself
+    nominal: str = "gate"                # trial 0 of every candidate is the unperturbed one (no pose error, the
+    #                                      physics' friction, x1 mass): gate = a grasp whose unperturbed trial
+    #                                      fails ranks after every one whose trial lifted; count = it is one of
+    #                                      the N like any other; off = all N perturbed
+    wilson_z: float = 1.0                # one-sided ~84 % bound: 8/8 -> 0.89, 7/8 -> 0.72, 15/16 -> 0.85
     position_sigma: float = 0.0025       # m per axis, hand position error (paper's 5 mm as 2 sigma)
     rotation_sigma: float = 5.0 * DEG    # rad per axis, hand orientation error (paper's 10 deg as 2 sigma)
     friction_range: tuple = (0.5, 1.0)   # sliding friction, uniform (issue 9)
@@ -50,6 +66,17 @@ class ValidationConfig:
         if int(self.top) < 1 or int(self.trials) < 1:
             raise OpgraspError(f"validation needs K >= 1 candidates and N >= 1 trials, got K={self.top}, "
                                f"N={self.trials}; pass --validate K --validate-trials N")
+        if int(self.target) < 1 or int(self.max_candidates) < 1:
+            raise OpgraspError(f"validation target and max_candidates must be >= 1, got {self.target}, "
+                               f"{self.max_candidates}; pass --validate-target / --validate-max integers >= 1")
+        if not 0 <= self.success_bar <= 1:
+            raise OpgraspError(f"validation success bar must be in [0, 1], got {self.success_bar}")
+        if self.order not in ORDERS:
+            raise OpgraspError(f"validation order '{self.order}' unknown; use one of {ORDERS}")
+        if self.nominal not in NOMINALS:
+            raise OpgraspError(f"validation nominal '{self.nominal}' unknown; use one of {NOMINALS}")
+        if not self.wilson_z >= 0:
+            raise OpgraspError(f"validation wilson_z must be >= 0, got {self.wilson_z}")
         if not (self.position_sigma >= 0 and self.rotation_sigma >= 0):
             raise OpgraspError("validation pose noise must be >= 0")
         lo, hi = self.friction_range
@@ -83,8 +110,10 @@ class Perturbations:
                 "mass_scale": np.round(self.mass_scale, 9).tolist()}
 
 
-def draw_perturbations(config: ValidationConfig) -> Perturbations:
-    """The N perturbations of `config.seed` (same seed, same draws)."""
+def draw_perturbations(config: ValidationConfig, nominal_friction: float = 1.0) -> Perturbations:
+    """The N perturbations of `config.seed` (same seed, same draws); unless `config.nominal` is
+    off, the first is replaced by the unperturbed trial (zero pose error, `nominal_friction`, x1
+    mass) and the other N - 1 stay as drawn."""
     rng = np.random.default_rng(config.seed)
     n = int(config.trials)
     position = rng.normal(0.0, config.position_sigma, (n, 3))
@@ -92,6 +121,8 @@ def draw_perturbations(config: ValidationConfig) -> Perturbations:
     friction = rng.uniform(*config.friction_range, n)
     lo, hi = np.log(config.mass_scale_range)
     mass_scale = np.exp(rng.uniform(lo, hi, n))
+    if config.nominal != "off":
+        position[0], rotation[0], friction[0], mass_scale[0] = 0.0, 0.0, nominal_friction, 1.0
     return Perturbations(position, rotation, friction, mass_scale)
 
 
@@ -123,6 +154,8 @@ class Validation:
     outcomes : (K, len(OUTCOMES)) int, outcome counts per grasp (OUTCOMES order)
     order : (len(grasps),) int, the new order: validated grasps by robust success then score,
         then the unvalidated rest in their old order
+    unperturbed : (K,) outcome names of the unperturbed trial (trial 0), or None where
+        `config.nominal` is off
     """
 
     robust_success: np.ndarray
@@ -133,6 +166,7 @@ class Validation:
     config: ValidationConfig
     protocol: str
     physics: PhysicsConfig
+    unperturbed: tuple | None = None
 
     def outcome_counts(self, k: int) -> dict:
         return {name: int(c) for name, c in zip(OUTCOMES, self.outcomes[k]) if c}
@@ -147,60 +181,120 @@ class Validation:
                 "trials_total": int(self.trials.sum())}
 
 
-def _run(grasp_poses, friction, mass_scale, obj, gripper, physics, protocol, config, progress):
-    """Outcome names of the flattened trials, by the chosen engine."""
+def _runner(obj, gripper, physics, protocol, config, progress):
+    """A function (poses, friction, mass_scale) -> outcome names, on one scene built here."""
     if config.engine in ("rollout", "warp"):
         from .rollout import build_rollout_scene, run_trials
         scene = build_rollout_scene(obj, gripper, physics, protocol)
         if config.engine == "warp":
             from .warp_batch import run_trials_warp
-            res = run_trials_warp(scene, grasp_poses, friction=friction, mass_scale=mass_scale, progress=progress)
-        else:
-            res = run_trials(scene, grasp_poses, friction=friction, mass_scale=mass_scale,
-                             threads=config.threads, progress=progress)
-        return [r["outcome"] for r in res]
+
+            def run(poses, friction, mass_scale):
+                res = run_trials_warp(scene, poses, friction=friction, mass_scale=mass_scale, progress=progress)
+                return [r["outcome"] for r in res]
+            return run
+
+        def run(poses, friction, mass_scale):
+            res = run_trials(scene, poses, friction=friction, mass_scale=mass_scale, threads=config.threads,
+                             progress=progress)
+            return [r["outcome"] for r in res]
+        return run
     from .batch import trial_result
     from .scene import build_scene
     from .trial import perturbed, settle
     scene = build_scene(obj, gripper, physics, protocol)
     if protocol == "table":
         settle(scene)          # at the nominal mass, as the rollout engine does
-    out = []
-    for pose, mu, s in zip(grasp_poses, friction, mass_scale):
-        with perturbed(scene, float(mu), float(s)):
-            out.append(trial_result(scene, pose)["outcome"])
-        if progress:
-            progress(1)
-    return out
+
+    def run(poses, friction, mass_scale):
+        out = []
+        for pose, mu, s in zip(poses, friction, mass_scale):
+            with perturbed(scene, float(mu), float(s)):
+                out.append(trial_result(scene, pose)["outcome"])
+            if progress:
+                progress(1)
+        return out
+    return run
+
+
+def wilson_lower(successes, n, z: float) -> np.ndarray:
+    """Lower bound of the Wilson score interval of a success share (Wilson 1927, JASA 22:209): a
+    grasp's robust success with its uncertainty, so that 8/8 ranks above 7/8 and a near-tie of
+    few trials does not outrank the planner's order on noise alone."""
+    successes, n = np.asarray(successes, float), np.maximum(np.asarray(n, float), 1.0)
+    p = successes / n
+    centre = p + z * z / (2 * n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (centre - half) / (1 + z * z / n)
+
+
+def validated_order(lifted: np.ndarray, trials: np.ndarray, scores: np.ndarray, total: int,
+                    config: ValidationConfig, nominal_lifted: np.ndarray | None = None) -> np.ndarray:
+    """The new order of `total` grasps of which the first len(lifted) were validated: those by the
+    chosen statistic (Wilson bound or robust success), then score, then old rank (after every
+    grasp whose unperturbed trial lifted, where `config.nominal` is gate); the rest after, in
+    their old order."""
+    k = len(lifted)
+    key = (wilson_lower(lifted, trials, config.wilson_z) if config.order == "wilson"
+           else np.asarray(lifted, float) / np.maximum(trials, 1))
+    gate = (np.zeros(k) if config.nominal != "gate" or nominal_lifted is None
+            else 1.0 - np.asarray(nominal_lifted, float))
+    head = np.lexsort((np.arange(k), -np.asarray(scores[:k], float), -np.round(key, 12), gate))
+    return np.concatenate([head, np.arange(k, total)]).astype(int)
+
+
+def passing(codes: np.ndarray, config: ValidationConfig) -> np.ndarray:
+    """(K,) bool: grasps that count towards `config.target` (robust success at the bar, and, under
+    the gate, an unperturbed trial that lifted)."""
+    ok = (codes == LIFTED).mean(axis=1) >= config.success_bar - 1e-12
+    return ok & (codes[:, 0] == LIFTED) if config.nominal == "gate" else ok
+
+
+def chunk_ends(total: int, config: ValidationConfig) -> list:
+    """Validated-candidate counts after each chunk: K, 2K, ... up to max_candidates (at least K)."""
+    cap = min(total, max(int(config.top), int(config.max_candidates)))
+    return list(range(int(config.top), cap, int(config.top))) + [cap] if cap else []
 
 
 def validate(grasps, obj, gripper, config: ValidationConfig | None = None, *, physics: PhysicsConfig | None = None,
              protocol: str = "table", progress=None, **overrides) -> Validation:
     """Execute the first `config.top` grasps of `grasps` (a GraspSet, best first) under
-    `config.trials` perturbations each; `overrides` replace config fields (e.g. top=5, seed=1).
-    `progress(n)` is called with the number of trials just finished (tqdm's `update`)."""
+    `config.trials` perturbations each, then further chunks of `top` while fewer than
+    `config.target` validated grasps reach `config.success_bar` (up to `config.max_candidates`);
+    `overrides` replace config fields (e.g. top=5, seed=1). `progress(n)` is called with the number
+    of trials just finished (tqdm's `update`); `progress.total`, where it exists, grows by each
+    further chunk's trials."""
     if protocol not in PROTOCOLS:
         raise OpgraspError(f"protocol '{protocol}' unknown; use one of {', '.join(PROTOCOLS)}")
     config = dataclasses.replace(config or ValidationConfig(), **overrides)
     physics = resolve(physics, gripper)
-    k, n = min(int(config.top), len(grasps)), int(config.trials)
-    pert = draw_perturbations(config)
-    if k == 0:
+    n = int(config.trials)
+    pert = draw_perturbations(config, float(physics.friction[0]))
+    ends = chunk_ends(len(grasps), config)
+    if not ends:
         return Validation(np.zeros(0), np.zeros(0, int), np.zeros((0, len(OUTCOMES)), int),
                           np.arange(len(grasps)), pert, config, protocol, physics)
     from .batch import check_poses
-    poses = np.asarray(grasps.poses[:k], dtype=float)
+    poses = np.asarray(grasps.poses[:ends[-1]], dtype=float)
     check_poses(poses)
-    flat = perturbed_poses(poses, pert).reshape(k * n, 4, 4)
-    names = _run(flat, np.tile(pert.friction, k), np.tile(pert.mass_scale, k), obj, gripper, physics,
-                 protocol, config, progress)
-    codes = np.array([OUTCOMES.index(x) for x in names]).reshape(k, n)
+    run = _runner(obj, gripper, physics, protocol, config, progress)
+    codes = np.zeros((0, n), int)
+    for lo, hi in zip([0] + ends[:-1], ends):
+        if lo and hasattr(getattr(progress, "__self__", None), "total"):   # a tqdm bar: its total grows
+            bar = progress.__self__
+            bar.total = (bar.total or 0) + (hi - lo) * n
+            bar.refresh()
+        flat = perturbed_poses(poses[lo:hi], pert).reshape((hi - lo) * n, 4, 4)
+        names = run(flat, np.tile(pert.friction, hi - lo), np.tile(pert.mass_scale, hi - lo))
+        codes = np.vstack([codes, np.array([OUTCOMES.index(x) for x in names]).reshape(hi - lo, n)])
+        if passing(codes, config).sum() >= int(config.target):
+            break
+    k = len(codes)
     counts = np.stack([(codes == i).sum(axis=1) for i in range(len(OUTCOMES))], axis=1)
-    robust = counts[:, OUTCOMES.index("lifted")] / n
-    scores = np.asarray(grasps.scores[:k], dtype=float)
-    head = np.lexsort((np.arange(k), -scores, -robust))      # robust success, then score, then old rank
-    order = np.concatenate([head, np.arange(k, len(grasps))])
-    return Validation(robust, np.full(k, n), counts, order, pert, config, protocol, physics)
+    lifted = counts[:, LIFTED]
+    order = validated_order(lifted, np.full(k, n), grasps.scores, len(grasps), config, codes[:, 0] == LIFTED)
+    first = None if config.nominal == "off" else tuple(OUTCOMES[c] for c in codes[:, 0])
+    return Validation(lifted / n, np.full(k, n), counts, order, pert, config, protocol, physics, first)
 
 
 def reorder(grasps, validation: Validation):
@@ -222,5 +316,7 @@ def annotate_grasp_file(data: dict, validation: Validation) -> dict:
         if i < k:
             row.update(robust_success=round(float(validation.robust_success[i]), 6),
                        trials=int(validation.trials[i]), outcomes=validation.outcome_counts(int(i)))
+            if validation.unperturbed is not None:
+                row["unperturbed_outcome"] = validation.unperturbed[int(i)]
         new.append(row)
     return {**data, "grasps": new, "validation": validation.to_dict()}

@@ -95,7 +95,7 @@ def test_validation_is_deterministic_for_a_seed_and_the_same_on_both_engines(bar
 
 def test_ties_in_robust_success_keep_the_score_order_and_only_top_k_are_validated():
     g = grasps([0.0, 0.002, 0.004], [0.9, 0.8, 0.7])
-    v = validate(g, BAR, GRIPPER, top=2, trials=2, seed=0)
+    v = validate(g, BAR, GRIPPER, top=2, trials=2, seed=0, max_candidates=2)
     assert len(v.trials) == 2 and v.order[2] == 2          # the unvalidated third stays last
     if v.robust_success[0] == v.robust_success[1]:
         assert v.order[:2].tolist() == [0, 1]
@@ -124,11 +124,14 @@ def test_bad_validation_settings_are_one_line_errors(kw):
 def test_plan_validate_writes_robust_success_and_refuses_bad_counts(tmp_path, capsys):
     from opgrasp.cli import main
     out = tmp_path / "box.grasps.json"
-    assert main(["plan", "--object", "box", "-o", str(out), "--validate", "2", "--validate-trials", "2"]) == 0
+    assert main(["plan", "--object", "box", "-o", str(out), "--validate", "2", "--validate-trials", "2",
+                 "--validate-max", "2"]) == 0
     data = json.loads(out.read_text())
     validated = [g for g in data["grasps"] if "robust_success" in g]
     assert len(validated) == 2 and all(g["trials"] == 2 and 0 <= g["robust_success"] <= 1 for g in validated)
     assert data["grasps"][:2] == validated                       # validated grasps come first
+    assert data["validation"]["config"]["max_candidates"] == 2
+    assert all(g["unperturbed_outcome"] in OUTCOMES for g in validated)
     assert data["validation"]["config"]["top"] == 2 and len(data["validation"]["perturbations"]["mass_scale"]) == 2
     bad = tmp_path / "bad.grasps.json"
     with pytest.raises(SystemExit) as exit_:                   # argparse's one-line error, exit 2
