@@ -120,7 +120,8 @@ def load_indexed(index: Path, name: str):
 def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int | None = None,
                    sample: int | None = None, seed: int = 0, gripper: str = "plate",
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
-                   validate_trials: int = 8, validate_max: int | None = None) -> dict:
+                   validate_trials: int = 8, validate_max: int | None = None,
+                   validate_nominal: str = "gate") -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -153,6 +154,7 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
         from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
+                              nominal=validate_nominal,
                               **({} if validate_max is None else {"max_candidates": int(validate_max)}))
         out["validate"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(vc).items()}
     return out
@@ -401,7 +403,8 @@ def _ray(jobs, workers: int, address):
 def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "table", top: int | None = None,
               workers: int = 1, seed: int = 0, sample: int | None = None, support: bool | None = None,
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
-              validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None) -> dict:
+              validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
+              validate_nominal: str = "gate") -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -417,7 +420,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         first, with row["resumed"] True
     validate : validate the K best grasps of each object under `validate_trials` perturbations and
         simulate in the validated order (sim/validate.py); None: the planner's order; further chunks
-        of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass
+        of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass;
+        `validate_nominal` gate / count / off: ValidationConfig.nominal
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
@@ -425,7 +429,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     load_gripper(gripper)     # a wrong name fails here, before any object is planned
     settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed,
                               support=support, scale=scale, gripper=gripper, validate=validate,
-                              validate_trials=validate_trials, validate_max=validate_max)
+                              validate_trials=validate_trials, validate_max=validate_max,
+                              validate_nominal=validate_nominal)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:

@@ -57,6 +57,9 @@ def validation_flags(p, default=None) -> None:
     p.add_argument("--validate-max", type=_positive_int, metavar="M", default=None,
                    help="validate further chunks of K while fewer than 10 grasps reach the success bar, up to M "
                         "candidates (default: ValidationConfig's 60; M = K: only the K best)")
+    p.add_argument("--validate-nominal", choices=("gate", "count", "off"), default="gate",
+                   help="trial 1 of N is the unperturbed one: gate = a grasp failing it ranks last (default); "
+                        "count = one trial like the others; off = all N perturbed")
     if default:
         p.add_argument("--no-validate", dest="validate", action="store_const", const=None,
                        help="keep the planner's order; no validation trials")
@@ -302,6 +305,7 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
     protocol = protocol or default_protocol(data)       # the table rule: validate where it will be used
     config = ValidationConfig(top=args.validate, trials=args.validate_trials, seed=args.seed,
                               threads=getattr(args, "workers", 1),
+                              nominal=getattr(args, "validate_nominal", "gate"),
                               **({} if getattr(args, "validate_max", None) is None
                                  else {"max_candidates": args.validate_max}))
     obj = resolve_object(job.object_info)
@@ -546,7 +550,8 @@ def cmd_batch(args) -> int:
                             top=None if args.all else args.top, workers=args.workers, seed=args.seed,
                             sample=args.sample, support=args.support, scale=args.scale, use_ray=args.ray,
                             progress=bar, gripper=args.gripper, validate=args.validate,
-                            validate_trials=args.validate_trials, validate_max=args.validate_max)
+                            validate_trials=args.validate_trials, validate_max=args.validate_max,
+                            validate_nominal=args.validate_nominal)
     finally:
         bar.close()
     print(summary_table(summary))

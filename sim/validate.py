@@ -29,7 +29,6 @@ from .outcome import OUTCOMES
 
 DEG = math.pi / 180.0
 ENGINES = ("rollout", "step", "warp")
-ORDERS = ("wilson", "mean")
 NOMINALS = ("gate", "count", "off")
 LIFTED = OUTCOMES.index("lifted")
 
@@ -38,21 +37,23 @@ LIFTED = OUTCOMES.index("lifted")
 class ValidationConfig:
     """How many candidates, how many perturbed trials each, the perturbation ranges (SI), and the
     adaptive rule: validate chunks of `top` candidates, best first, until `target` of them reach
-    `success_bar` or `max_candidates` have been validated; order them by `order`."""
+    `success_bar` (and lift unperturbed, under the gate) or `max_candidates` have been validated."""
 
     top: int = 20                        # K: the best K candidates are validated first (issue 9: 20), and
     #                                      each further chunk is K more
-    trials: int = 8                      # N: perturbed trials per candidate (issue 9: 8)
-    target: int = 10                     # stop once this many validated grasps reach success_bar (top-10)
-    success_bar: float = 0.75            # robust success a grasp needs to count towards `target`
-    max_candidates: int = 60             # cap on validated candidates (= top: no further chunks)
-    order: str = "wilson"                # wilson: Wilson lower bound of robust success (z = wilson_z);
-    #                                      mean: robust success itself
+    trials: int = 8                      # N: trials per candidate, the first unperturbed unless nominal is off
+    #                                      (issue 9: 8; 16 measured no better, experiments/results/validate_study)
+    target: int = 10                     # stop once this many validated grasps pass (the top-10 the batch runs)
+    success_bar: float = 0.75            # robust success (6 of 8) a grasp needs to pass; 0.875 and 1.0 measured
+    #                                      the same top-10 at +6 % and +12 % trials
+    max_candidates: int = 60             # cap on validated candidates (= top: no further chunks); 40 measured
+    #                                      the same on the study's objects, 60 leaves room for sparse lists
     nominal: str = "gate"                # trial 0 of every candidate is the unperturbed one (no pose error, the
     #                                      physics' friction, x1 mass): gate = a grasp whose unperturbed trial
-    #                                      fails ranks after every one whose trial lifted; count = it is one of
-    #                                      the N like any other; off = all N perturbed
-    wilson_z: float = 1.0                # one-sided ~84 % bound: 8/8 -> 0.89, 7/8 -> 0.72, 15/16 -> 0.85
+    #                                      fails ranks after every one whose trial lifted (the planned pose is
+    #                                      the centre of the error distribution; measured: nominal slips of
+    #                                      grasps with 14/16 perturbed lifts); count = one of the N like the
+    #                                      others; off = all N perturbed
     position_sigma: float = 0.0025       # m per axis, hand position error (paper's 5 mm as 2 sigma)
     rotation_sigma: float = 5.0 * DEG    # rad per axis, hand orientation error (paper's 10 deg as 2 sigma)
     friction_range: tuple = (0.5, 1.0)   # sliding friction, uniform (issue 9)
@@ -68,15 +69,11 @@ class ValidationConfig:
                                f"N={self.trials}; pass --validate K --validate-trials N")
         if int(self.target) < 1 or int(self.max_candidates) < 1:
             raise OpgraspError(f"validation target and max_candidates must be >= 1, got {self.target}, "
-                               f"{self.max_candidates}; pass --validate-target / --validate-max integers >= 1")
+                               f"{self.max_candidates}; pass --validate-max M with an integer M >= 1")
         if not 0 <= self.success_bar <= 1:
             raise OpgraspError(f"validation success bar must be in [0, 1], got {self.success_bar}")
-        if self.order not in ORDERS:
-            raise OpgraspError(f"validation order '{self.order}' unknown; use one of {ORDERS}")
         if self.nominal not in NOMINALS:
             raise OpgraspError(f"validation nominal '{self.nominal}' unknown; use one of {NOMINALS}")
-        if not self.wilson_z >= 0:
-            raise OpgraspError(f"validation wilson_z must be >= 0, got {self.wilson_z}")
         if not (self.position_sigma >= 0 and self.rotation_sigma >= 0):
             raise OpgraspError("validation pose noise must be >= 0")
         lo, hi = self.friction_range
@@ -217,29 +214,15 @@ def _runner(obj, gripper, physics, protocol, config, progress):
     return run
 
 
-def wilson_lower(successes, n, z: float) -> np.ndarray:
-    """Lower bound of the Wilson score interval of a success share (Wilson 1927, JASA 22:209): a
-    grasp's robust success with its uncertainty, so that 8/8 ranks above 7/8 and a near-tie of
-    few trials does not outrank the planner's order on noise alone."""
-    successes, n = np.asarray(successes, float), np.maximum(np.asarray(n, float), 1.0)
-    p = successes / n
-    centre = p + z * z / (2 * n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (centre - half) / (1 + z * z / n)
-
-
-def validated_order(lifted: np.ndarray, trials: np.ndarray, scores: np.ndarray, total: int,
-                    config: ValidationConfig, nominal_lifted: np.ndarray | None = None) -> np.ndarray:
-    """The new order of `total` grasps of which the first len(lifted) were validated: those by the
-    chosen statistic (Wilson bound or robust success), then score, then old rank (after every
-    grasp whose unperturbed trial lifted, where `config.nominal` is gate); the rest after, in
-    their old order."""
+def validated_order(lifted: np.ndarray, scores: np.ndarray, total: int, config: ValidationConfig,
+                    nominal_lifted: np.ndarray | None = None) -> np.ndarray:
+    """The new order of `total` grasps of which the first len(lifted) were validated (all with the
+    same N trials): those by robust success, then score, then old rank, after every grasp whose
+    unperturbed trial lifted where `config.nominal` is gate; the rest after, in their old order."""
     k = len(lifted)
-    key = (wilson_lower(lifted, trials, config.wilson_z) if config.order == "wilson"
-           else np.asarray(lifted, float) / np.maximum(trials, 1))
     gate = (np.zeros(k) if config.nominal != "gate" or nominal_lifted is None
             else 1.0 - np.asarray(nominal_lifted, float))
-    head = np.lexsort((np.arange(k), -np.asarray(scores[:k], float), -np.round(key, 12), gate))
+    head = np.lexsort((np.arange(k), -np.asarray(scores[:k], float), -np.asarray(lifted, float), gate))
     return np.concatenate([head, np.arange(k, total)]).astype(int)
 
 
@@ -292,7 +275,7 @@ def validate(grasps, obj, gripper, config: ValidationConfig | None = None, *, ph
     k = len(codes)
     counts = np.stack([(codes == i).sum(axis=1) for i in range(len(OUTCOMES))], axis=1)
     lifted = counts[:, LIFTED]
-    order = validated_order(lifted, np.full(k, n), grasps.scores, len(grasps), config, codes[:, 0] == LIFTED)
+    order = validated_order(lifted, grasps.scores, len(grasps), config, codes[:, 0] == LIFTED)
     first = None if config.nominal == "off" else tuple(OUTCOMES[c] for c in codes[:, 0])
     return Validation(lifted / n, np.full(k, n), counts, order, pert, config, protocol, physics, first)
 

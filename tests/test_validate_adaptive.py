@@ -1,5 +1,5 @@
 """sim/validate.py's adaptive rule and ordering: further chunks only while too few grasps pass,
-the Wilson bound, the unperturbed-trial gate (known geometry and known counts)."""
+the unperturbed-trial gate (known geometry and known counts)."""
 import numpy as np
 import pytest
 
@@ -8,8 +8,7 @@ from opgrasp.planner.gripper import load_gripper
 from opgrasp.planner.objects import object_from_parts
 from opgrasp.sim import trial_result
 from opgrasp.sim.rollout import build_rollout_scene
-from opgrasp.sim.validate import (ValidationConfig, chunk_ends, draw_perturbations, validate, validated_order,
-                                  wilson_lower)
+from opgrasp.sim.validate import ValidationConfig, chunk_ends, draw_perturbations, validate, validated_order
 
 GRIPPER = load_gripper()
 FROM_ABOVE = np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])
@@ -30,22 +29,14 @@ def grasps(ys):
                     ["plane"] * n, [True] * n)
 
 
-def test_wilson_bound_ranks_more_evidence_higher_and_is_monotone_at_equal_trials():
-    lo = wilson_lower([8, 7, 15, 0], [8, 8, 16, 8], 1.0)
-    assert lo[0] == pytest.approx(8 / 9)                 # p = 1, n = 8, z = 1: n / (n + z^2)
-    assert lo[2] > lo[1] and lo[0] > lo[2] and lo[3] == 0.0
-    assert np.all(np.diff(wilson_lower(np.arange(9), np.full(9, 8), 1.0)) > 0)
-
-
 def test_order_gate_puts_failed_unperturbed_trials_last_and_ties_keep_the_score_order():
-    cfg = ValidationConfig(order="wilson", nominal="gate")
-    lifted, trials, scores = np.array([8, 8, 6, 8]), np.full(4, 8), np.array([0.9, 0.8, 0.7, 0.6])
+    gate = ValidationConfig(nominal="gate")
+    lifted, scores = np.array([8, 8, 6, 8]), np.array([0.9, 0.8, 0.7, 0.6])
     nominal = np.array([False, True, True, True])
-    assert validated_order(lifted, trials, scores, 6, cfg, nominal).tolist() == [1, 3, 2, 0, 4, 5]
-    count = ValidationConfig(order="mean", nominal="count")
-    assert validated_order(lifted, trials, scores, 4, count, nominal).tolist() == [0, 1, 3, 2]
-    uneven = validated_order(np.array([7, 15]), np.array([8, 16]), np.array([0.9, 0.1]), 2, cfg)
-    assert uneven.tolist() == [1, 0]                     # 15/16 is surer than 7/8
+    assert validated_order(lifted, scores, 6, gate, nominal).tolist() == [1, 3, 2, 0, 4, 5]
+    count = ValidationConfig(nominal="count")
+    assert validated_order(lifted, scores, 4, count, nominal).tolist() == [0, 1, 3, 2]
+    assert validated_order(np.array([5, 7, 7]), np.array([0.1, 0.5, 0.9]), 3, count).tolist() == [2, 1, 0]
 
 
 def test_chunk_ends_cover_k_then_chunks_of_k_up_to_the_cap():
