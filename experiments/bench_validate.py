@@ -16,6 +16,8 @@ core's work (`cpu_fraction_of_limit`, `cpu_seconds_per_object`).
 
 Run: python -m opgrasp.experiments.bench_validate [--objects box,cylinder,MESH.stl] [-k 20] [-n 8] [-o PATH]
      [--warp | --warp-only] [--warp-worlds 160,1024,8192] [--warp-device cuda:0]   (the [gpu] extra)
+     python -m opgrasp.experiments.bench_validate --adaptive assets/objects/everyday   (the adaptive rule's
+     cost against the fixed 20 x 8 per object: bench_validate_adaptive.json)
 """
 from __future__ import annotations
 
@@ -200,6 +202,45 @@ def bench_warp(ref: str, k: int, n: int, worlds: list[int], device: str | None) 
     return row
 
 
+def bench_adaptive(spec: str, seed: int = 0) -> dict:
+    """What the adaptive rule costs (sim/validate.py, ValidationConfig's defaults) against the fixed
+    K = 20 x N = 8, per object of a batch spec planned as `opgrasp batch` plans it (table, seed):
+    candidates and trials run, wall and process CPU seconds, both in the same process one after
+    the other (the machine's load at each is recorded)."""
+    from opgrasp.batch import _load, batch_settings, planner_config, resolve_objects
+    from opgrasp.planner.config import SamplingConfig
+    from opgrasp.planner.gripper import load_gripper
+    from opgrasp.planner.pipeline import plan
+    from opgrasp.sim.validate import ValidationConfig, validate
+    settings, gripper = batch_settings(seed=seed), load_gripper()
+    rows = {}
+    for name, ref in resolve_objects(spec):
+        obj = _load(ref, None)
+        sampling = SamplingConfig(points_count=obj.points_count or SamplingConfig().points_count)
+        try:
+            grasps = plan(obj, gripper=gripper, config=planner_config("paper", seed=seed, support=True),
+                          sampling=sampling, seed=seed).grasps
+        except Exception:   # noqa: BLE001  (an object the planner refuses costs nothing to validate)
+            continue
+        if not len(grasps):
+            continue
+        row = {"candidates": len(grasps)}
+        for label, cfg in (("fixed_20x8", ValidationConfig(seed=seed, max_candidates=20)),
+                           ("adaptive", ValidationConfig(seed=seed))):
+            load0, t0, c0 = os.getloadavg()[0], time.perf_counter(), time.process_time()
+            v = validate(grasps, obj, gripper, cfg, protocol=settings["protocol"])
+            row[label] = {"validated": len(v.trials), "trials": int(v.trials.sum()),
+                          "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
+                          "load_before": load0, "load_after": os.getloadavg()[0]}
+        rows[name] = row
+        print(name, json.dumps(row), flush=True)
+    mean = (lambda label, key: float(np.mean([r[label][key] for r in rows.values()])))
+    return {"objects": rows, "config": dataclasses.asdict(ValidationConfig(seed=seed)),
+            "mean": {label: {key: mean(label, key) for key in ("validated", "trials", "seconds", "cpu_seconds")}
+                     for label in ("fixed_20x8", "adaptive")},
+            "objects_with_grasps": len(rows)}
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--objects", default="box,cylinder,assets/objects/everyday/l_bracket.stl")
@@ -212,8 +253,19 @@ def main(argv=None) -> dict:
     ap.add_argument("--warp-only", action="store_true", help="only the Warp engine (skip the CPU engines)")
     ap.add_argument("--warp-worlds", default="160,1024,8192", help="worlds per Warp batch to time")
     ap.add_argument("--warp-device", default=None, help="Warp device (default: Warp's, a GPU when present)")
+    ap.add_argument("--adaptive", default="", help="a batch spec (e.g. assets/objects/everyday): only the "
+                    "adaptive rule's cost against the fixed 20 x 8, written to bench_validate_adaptive.json")
     ap.add_argument("-o", "--out", default="experiments/results/bench_validate.json")
     args = ap.parse_args(argv)
+    if args.adaptive:
+        res = {"machine": machine_info(), "cores_available": len(os.sched_getaffinity(0)), "spec": args.adaptive,
+               "note": "shared machine: every number is under load (load_before/after per run)",
+               **bench_adaptive(args.adaptive)}
+        apath = Path(args.out).with_name(Path(args.out).stem + "_adaptive.json")
+        apath.parent.mkdir(parents=True, exist_ok=True)
+        apath.write_text(json.dumps(res, indent=1) + "\n")
+        print(json.dumps(res["mean"]))
+        return res
     out = {"machine": machine_info(), "cores_available": len(os.sched_getaffinity(0)),
            "note": "shared machine (8 engineers on 2 cores): every number is under load; compare within a row",
            "protocol": "table", "k": args.k, "n": args.n, "objects": {}}

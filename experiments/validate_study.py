@@ -65,6 +65,53 @@ def run(spec: str, out: Path, k_max: int, n: int, limit: int | None, only=None) 
         out.write_text(json.dumps({"k_max": k_max, "n": n, "spec": spec, "objects": done}))
 
 
+def batch_offline(folder: Path) -> dict:
+    """From a validated batch folder (nominal gate): the batch's own top-1/top-10, and offline on
+    its validated grasps (the unperturbed trial 0 standing in for the evaluation trial) the
+    planner's order and the perturbed-only order (trials 1..N-1, same validated set); plus how
+    often the rollout trial 0 and the batch's step-engine evaluation agree."""
+    summary = json.loads((folder / "summary.json").read_text())
+    rows = {r["name"]: r for r in summary["objects"]}
+    est = {"planner": [], "perturbed_only": []}
+    agree = [0, 0]
+    for name, row in rows.items():
+        gpath = folder / f"{name}.grasps.json"
+        if not gpath.exists() or not row.get("candidates"):
+            for v in est.values():
+                v.append(None)
+            continue
+        grasps = json.loads(gpath.read_text())["grasps"]
+        res = json.loads((folder / f"{name}.results.json").read_text())["trials"]
+        val = [g for g in grasps if "unperturbed_outcome" in g]
+        for t in res:
+            g = grasps[t["index"]]
+            if "unperturbed_outcome" in g:
+                agree[0] += g["unperturbed_outcome"] == t["outcome"]
+                agree[1] += 1
+        nom = np.array([g["unperturbed_outcome"] == "lifted" for g in val])
+        rank = np.array([g["planned_rank"] for g in val])
+        pert = np.array([g["outcomes"].get("lifted", 0) for g in val]) - nom
+        score = np.array([g["score"] for g in val])
+        planner = nom[np.argsort(rank)][:10]
+        off = nom[np.lexsort((rank, -score, -pert))][:10]
+        est["planner"].append((bool(planner[0]), float(planner.mean())))
+        est["perturbed_only"].append((bool(off[0]), float(off.mean())))
+    out = {"objects": len(rows), "covered": sum(1 for r in rows.values() if r.get("candidates")),
+           "batch_top1": float(np.mean([bool(r.get("top1")) for r in rows.values()])),
+           "batch_top10_covered": float(np.mean([r["top10"] for r in rows.values() if r.get("candidates")])),
+           "rollout_trial0_vs_evaluation_agree": agree,
+           "validated_mean": float(np.mean([r.get("validated", 0) for r in rows.values() if r.get("candidates")])),
+           "validate_trials_mean": float(np.mean([r.get("validate_trials", 0) for r in rows.values()
+                                                  if r.get("candidates")])),
+           "validate_seconds_sum": float(sum(r.get("validate_seconds", 0) for r in rows.values()))}
+    for label, v in est.items():
+        got = [x for x in v if x is not None]
+        out[f"offline_{label}_top1"] = sum(x[0] for x in got) / len(rows)
+        out[f"offline_{label}_top10_covered"] = float(np.mean([x[1] for x in got]))
+    out["top1_covered"] = out["batch_top1"] * len(rows) / max(out["covered"], 1)
+    return out
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser()
     p.add_argument("objects", nargs="?")
@@ -74,7 +121,10 @@ def main(argv=None) -> None:
     p.add_argument("--limit", type=int)
     p.add_argument("--only", help="comma-separated names")
     p.add_argument("--analyse", nargs="+", type=Path)
+    p.add_argument("--batch", type=Path, help="a validated batch folder: its numbers and the offline ones")
     args = p.parse_args(argv)
+    if args.batch:
+        return print(json.dumps(batch_offline(args.batch), indent=1))
     if args.analyse:
         return analyse(args.analyse)
     run(args.objects, args.out, args.k, args.n, args.limit, args.only)
