@@ -44,10 +44,10 @@ class ValidationConfig:
     trials: int = 8                      # N: trials per candidate, the first unperturbed unless nominal is off
     #                                      (issue 9: 8; 16 measured no better, experiments/results/validate_study)
     target: int = 10                     # stop once this many validated grasps pass (the top-10 the batch runs)
-    success_bar: float = 0.75            # robust success (6 of 8) a grasp needs to pass; 0.875 and 1.0 measured
-    #                                      the same top-10 at +6 % and +12 % trials
+    success_bar: float = 0.75            # robust success (6 of 8) a grasp needs to pass; 0.875 measured the same
+    #                                      top-10 at +8 % trials (everyday study)
     max_candidates: int = 60             # cap on validated candidates (= top: no further chunks); 40 measured
-    #                                      the same on the study's objects, 60 leaves room for sparse lists
+    #                                      the same at -13 % trials on the study's objects; 60 leaves room
     nominal: str = "gate"                # trial 0 of every candidate is the unperturbed one (no pose error, the
     #                                      physics' friction, x1 mass): gate = a grasp whose unperturbed trial
     #                                      fails ranks after every one whose trial lifted (the planned pose is
