@@ -48,18 +48,20 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def validation_flags(p, default=None) -> None:
-    """--validate K / --validate-trials N (and --no-validate where validation is on by default)."""
+def validation_flags(p, default=None, adaptive: bool = True) -> None:
+    """--validate K / --validate-trials N (and --no-validate where validation is on by default);
+    adaptive: also --validate-max M and --validate-nominal (where the command passes them on)."""
     p.add_argument("--validate", type=_positive_int, metavar="K", default=default,
                    help="execute the K best candidates under N perturbations each and order them by robust "
                         "success" + (f" (default {default})" if default else ""))
-    p.add_argument("--validate-trials", type=_positive_int, metavar="N", default=8, help="perturbed trials per candidate (default 8)")
-    p.add_argument("--validate-max", type=_positive_int, metavar="M", default=None,
-                   help="validate further chunks of K while fewer than 10 grasps reach the success bar, up to M "
-                        "candidates (default: ValidationConfig's 60; M = K: only the K best)")
-    p.add_argument("--validate-nominal", choices=("gate", "count", "off"), default="gate",
-                   help="trial 1 of N is the unperturbed one: gate = a grasp failing it ranks last (default); "
-                        "count = one trial like the others; off = all N perturbed")
+    p.add_argument("--validate-trials", type=_positive_int, metavar="N", default=8, help="trials per candidate, the first unperturbed (default 8)")
+    if adaptive:
+        p.add_argument("--validate-max", type=_positive_int, metavar="M", default=None,
+                       help="validate further chunks of K while fewer than 10 grasps reach the success bar, up to "
+                            "M candidates (default: ValidationConfig's 60; M = K: only the K best)")
+        p.add_argument("--validate-nominal", choices=("gate", "count", "off"), default="gate",
+                       help="trial 1 of N is the unperturbed one: gate = a grasp failing it ranks last (default); "
+                            "count = one trial like the others; off = all N perturbed")
     if default:
         p.add_argument("--no-validate", dest="validate", action="store_const", const=None,
                        help="keep the planner's order; no validation trials")
@@ -718,7 +720,7 @@ def _flags_compare(p):
                    help="neither planner is told about the table (default: both avoid it)")
     p.add_argument("--seed", type=int, default=0)
     _add_gripper(p)
-    validation_flags(p, default=20)
+    validation_flags(p, default=20, adaptive=False)   # compare passes K and N on
 
 
 def _flags_view_plan(p):
