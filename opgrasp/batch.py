@@ -34,6 +34,7 @@ from opgrasp.errors import OpgraspError
 from opgrasp.planner.objects import MESH_SUFFIXES
 
 PLANNERS = ("paper", "antipodal")
+PRESETS = ("everyday", "paper")     # PlannerConfig() and PlannerConfig.paper(), as `plan --preset`
 SUMMARY_FORMAT = "opgrasp.batch/1"
 TOP_K = 10                   # the "top-10" column: success of the first 10 grasps
 INDEX_FILE = "objects.json"  # a folder's object index (the everyday schema: file, scale, density per name)
@@ -121,7 +122,7 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    sample: int | None = None, seed: int = 0, gripper: str = "plate",
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
                    validate_trials: int = 8, validate_max: int | None = None,
-                   validate_nominal: str = "gate") -> dict:
+                   validate_nominal: str = "gate", preset: str = "everyday") -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -136,6 +137,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
 
     if planner not in PLANNERS:
         raise OpgraspError(f"planner '{planner}' unknown; use one of {', '.join(PLANNERS)}")
+    if preset not in PRESETS:
+        raise OpgraspError(f"preset '{preset}' unknown; use one of {', '.join(PRESETS)}")
     if protocol not in PROTOCOLS:
         raise OpgraspError(f"protocol '{protocol}' unknown; use one of {', '.join(PROTOCOLS)}")
     if top is not None and (int(top) != top or top < 1):
@@ -145,8 +148,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise OpgraspError(f"--scale must be a finite number > 0, got {scale}")
     support = protocol == "table" if support is None else bool(support)
-    config = planner_config(planner, seed=int(seed), support=support)
-    out = {"planner": planner, "protocol": protocol, "top": top, "sample": sample, "seed": int(seed),
+    config = planner_config(planner, seed=int(seed), support=support, preset=preset)
+    out = {"planner": planner, "preset": preset if planner == "paper" else None, "protocol": protocol, "top": top, "sample": sample, "seed": int(seed),
            "gripper": gripper, "support": support, "scale": scale,
            "sampling": {**config_to_dict(SamplingConfig()), "points_count": None},
            "planner_config": config_to_dict(config),
@@ -160,12 +163,14 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     return out
 
 
-def planner_config(planner: str, *, seed: int, support: bool):
-    """The PlannerConfig (paper) or AntipodalConfig (baseline) of a batch; the table is the plane z = 0."""
+def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday"):
+    """The PlannerConfig (paper; `preset` everyday: PlannerConfig(), paper: PlannerConfig.paper()) or
+    AntipodalConfig (baseline) of a batch; the table is the plane z = 0."""
     from opgrasp.planner.antipodal import AntipodalConfig
     from opgrasp.planner.config import PlannerConfig
     if planner == "paper":
-        return dataclasses.replace(PlannerConfig(), seed=seed,
+        base = PlannerConfig.paper() if preset == "paper" else PlannerConfig()
+        return dataclasses.replace(base, seed=seed,
                                    support_plane=(0.0, 0.0, 1.0, 0.0) if support else None)
     return AntipodalConfig(table_z=0.0 if support else None)
 
@@ -192,7 +197,8 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     sampling = SamplingConfig(**{**settings["sampling"],
                                  "points_count": settings["sampling"]["points_count"] or obj.points_count
                                  or SamplingConfig().points_count})
-    config = planner_config(settings["planner"], seed=seed, support=settings["support"])
+    config = planner_config(settings["planner"], seed=seed, support=settings["support"],
+                            preset=settings.get("preset", "everyday"))
     error = None
     stats: dict = {"points": sampling.points_count}
     plan_seconds = 0.0     # the planner from the oriented cloud to ranked grasps (sampling excluded)
@@ -404,7 +410,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               workers: int = 1, seed: int = 0, sample: int | None = None, support: bool | None = None,
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
-              validate_nominal: str = "gate") -> dict:
+              validate_nominal: str = "gate", preset: str = "everyday") -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -422,6 +428,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         simulate in the validated order (sim/validate.py); None: the planner's order; further chunks
         of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass;
         `validate_nominal` gate / count / off: ValidationConfig.nominal
+    preset : the paper planner's PlannerConfig: everyday (default) or paper (PlannerConfig.paper())
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
@@ -430,7 +437,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed,
                               support=support, scale=scale, gripper=gripper, validate=validate,
                               validate_trials=validate_trials, validate_max=validate_max,
-                              validate_nominal=validate_nominal)
+                              validate_nominal=validate_nominal, preset=preset)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:
@@ -577,5 +584,8 @@ def write_summary(out_dir: Path, summary: dict) -> None:
     from opgrasp.machine import machine_info
     write_json_atomic(out_dir / "summary.json", {**summary, "machine": machine_info()})
     from opgrasp.planner.grasps import write_text_atomic
-    text = f"# Batch summary: {summary['settings']['planner']} planner\n\n" + summary_table(summary)
+    st = summary["settings"]
+    title = ("the antipodal baseline" if st["planner"] == "antipodal"
+             else f"opgrasp's planner, preset {st.get('preset') or 'everyday'}")
+    text = f"# Batch summary: {title}\n\n" + summary_table(summary)
     write_text_atomic(out_dir / "summary.md", text)

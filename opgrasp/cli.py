@@ -573,7 +573,7 @@ def cmd_batch(args) -> int:
                             sample=args.sample, support=args.support, scale=args.scale, use_ray=args.ray,
                             progress=bar, gripper=args.gripper, validate=args.validate,
                             validate_trials=args.validate_trials, validate_max=args.validate_max,
-                            validate_nominal=args.validate_nominal)
+                            validate_nominal=args.validate_nominal, preset=args.preset)
     finally:
         bar.close()
     print(summary_table(summary))
@@ -701,13 +701,16 @@ def _flags_study(p):
 
 
 def _flags_batch(p):
-    from opgrasp.batch import PLANNERS, RAY_EXTRA
+    from opgrasp.batch import PLANNERS, PRESETS, RAY_EXTRA
     p.add_argument("objects", metavar="DIR_OR_SET",
                    help="a folder of meshes (or with an objects.json index), 'everyday', 'builtin', "
                         "'random_urdfs', or 'everyday:NAME,NAME'")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="results folder (created; a rerun with the same settings resumes, other settings are refused)")
-    p.add_argument("--planner", choices=PLANNERS, default="paper", help="paper (default) or the antipodal baseline")
+    p.add_argument("--planner", choices=PLANNERS, default="paper",
+                   help="paper: opgrasp's planner after the paper (default), or the antipodal baseline")
+    p.add_argument("--preset", choices=PRESETS, default="everyday",
+                   help="the paper planner's settings: everyday (default) or paper (the paper's pipeline exactly)")
     p.add_argument("--protocol", choices=("table", "float"), default="table",
                    help="table: pick-up (paper); float: stability alone")
     p.add_argument("--top", type=int, default=10, help="simulate the K best grasps of each object (default 10)")

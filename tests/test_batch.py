@@ -266,3 +266,20 @@ def test_bad_objects_become_error_rows_and_the_batch_goes_on(tmp_path, capsys):
     assert summary["overall"]["objects"] == 4 and summary["overall"]["objects_with_grasps"] == 1
     assert "| millimetres (error) |" in printed and "error: open: mesh" in printed and "3 failed" in printed
     assert not list(out.glob(".*.tmp"))                                # stale temporary files removed
+
+
+def test_batch_preset_paper_is_the_papers_planner_and_is_recorded(tmp_path, capsys):
+    # hex_bar on the table: the paper's fully open hand finds nothing, the everyday preset does
+    for preset in ("paper", "everyday"):
+        assert main(["batch", "everyday:hex_bar", "-o", str(tmp_path / preset), "--preset", preset,
+                     "--top", "1", "--validate", "1", "--validate-trials", "1", "--validate-max", "1"]) == 0
+    paper = json.loads((tmp_path / "paper" / "summary.json").read_text())
+    everyday = json.loads((tmp_path / "everyday" / "summary.json").read_text())
+    assert paper["settings"]["preset"] == "paper" and everyday["settings"]["preset"] == "everyday"
+    assert paper["settings"]["planner_config"]["pregrasp_margin"] is None
+    assert everyday["settings"]["planner_config"]["pregrasp_margin"] == pytest.approx(0.020)
+    assert read_grasp_file(tmp_path / "paper" / "hex_bar.grasps.json")[1].poses.shape[0] == 0
+    assert read_grasp_file(tmp_path / "everyday" / "hex_bar.grasps.json")[1].poses.shape[0] > 0
+    assert "preset paper" in (tmp_path / "paper" / "summary.md").read_text()
+    with pytest.raises(OpgraspError, match="preset 'fast' unknown; use one of everyday, paper"):
+        run_batch(["everyday:hex_bar"], tmp_path / "bad", preset="fast")
