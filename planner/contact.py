@@ -210,3 +210,64 @@ def _covered_cells(pad, u, v, angles, n_pads: int, gripper: Gripper, cell: float
     covered = np.zeros(n_pads * r * n_y * n_z, dtype=bool)
     covered[np.take(code, np.flatnonzero(inside)).astype(np.int64)] = True
     return covered.reshape(n_pads * r, n_y * n_z).sum(axis=1)
+
+
+def offered_cells(poses: np.ndarray, radius: np.ndarray, half_depth: np.ndarray, grid: PointGrid,
+                  gripper: Gripper, cell: float) -> np.ndarray:
+    """(k,) pad cells of each (k, 4, 4) pose into which a point of `grid` projects that lies within
+    `radius` (k,) of the pose's centre and within `half_depth` (k,) of its pad midplane along x: the
+    silhouette `offer.offered_areas` defines (its numpy path is the reference), in one compiled pass."""
+    poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 4, 4)
+    n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
+    n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
+    return _offer_cells(poses, np.ascontiguousarray(radius, dtype=float), np.ascontiguousarray(half_depth, dtype=float),
+                        grid.points, grid.origin, grid.size, grid.shape, grid.start,
+                        gripper.finger_width / 2, gripper.finger_length / 2, cell, n_y, n_z)
+
+
+@njit(cache=True, nogil=True)
+def _offer_cells(poses, radius, half_depth, points, origin, size, shape, start, half_w, half_l, cell,
+                 n_y, n_z):   # pragma: no cover (compiled)
+    """Per pose, the points of the grid cells under the box of the pad cells (within the ball),
+    tested as offer.py's numpy path does, operation for operation."""
+    k = poses.shape[0]
+    n_cells = n_y * n_z
+    counts = np.zeros(k, np.int64)
+    covered = np.zeros(n_cells + 1, np.bool_)
+    lo = np.zeros(3, np.int64)
+    hi = np.zeros(3, np.int64)
+    # Half extents of the pad cells' box in y and z (the cell grid may overhang the pad).
+    ext_y = max(half_w, n_y * cell - half_w)
+    ext_z = max(half_l, n_z * cell - half_l)
+    for p in range(k):
+        covered[:] = False
+        R = poses[p]
+        rad = radius[p]
+        for d in range(3):
+            # The box's extent along world axis d (capped by the ball), a hair wider for rounding.
+            reach = abs(R[d, 0]) * half_depth[p] + abs(R[d, 1]) * ext_y + abs(R[d, 2]) * ext_z
+            reach = min(reach, rad) * (1 + 1e-9) + 1e-12
+            lo[d] = max(int(np.floor((R[d, 3] - reach - origin[d]) / size)), 0)
+            hi[d] = min(int(np.floor((R[d, 3] + reach - origin[d]) / size)), shape[d] - 1)
+        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
+            continue
+        r2 = rad * rad
+        for i in range(lo[0], hi[0] + 1):
+            for j in range(lo[1], hi[1] + 1):
+                base = (i * shape[1] + j) * shape[2]
+                for q in range(start[base + lo[2]], start[base + hi[2] + 1]):
+                    r0 = points[q, 0] - R[0, 3]
+                    r1 = points[q, 1] - R[1, 3]
+                    r2_ = points[q, 2] - R[2, 3]
+                    if r0 * r0 + r1 * r1 + r2_ * r2_ > r2:
+                        continue
+                    if abs(r0 * R[0, 0] + r1 * R[1, 0] + r2_ * R[2, 0]) > half_depth[p]:
+                        continue
+                    u = r0 * R[0, 2] + r1 * R[1, 2] + r2_ * R[2, 2]
+                    v = -(r0 * R[0, 1] + r1 * R[1, 1] + r2_ * R[2, 1])
+                    iy = np.floor((u * 0.0 - v * 1.0 + half_w) / cell)
+                    iz = np.floor((u * 1.0 + v * 0.0 + half_l) / cell)
+                    if iy >= 0 and iy < n_y and iz >= 0 and iz < n_z:
+                        covered[int(iy) * n_z + int(iz)] = True
+        counts[p] = covered[:n_cells].sum()
+    return counts

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.contact import _covered_cells, ball_pairs
+from opgrasp.planner.contact import PointGrid, _covered_cells, ball_pairs, offered_cells
 from opgrasp.planner.gripper import Gripper
 
 _CHUNK = 256   # poses per tree query: bounds the (pairs,) temporaries on dense clouds
@@ -32,8 +32,17 @@ def offered_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, tre
     """(k,) m^2, the object's silhouette between the pads of (k, 4, 4) poses, in pad cells.
 
     The two pads face each other across the same slab, so one silhouette serves both.
+    tree : a `contact.PointGrid` of `points` (the search's: one compiled pass, issue 12) or a
+    cKDTree (the vectorised numpy definition, the kernel's reference).
     """
     cell, tol = config.contact_cell, config.contact_tolerance
+    if isinstance(tree, PointGrid):
+        w = np.asarray(widths, dtype=float)
+        chunk_max = np.maximum.reduceat(w, np.arange(0, len(w), _CHUNK)) if len(w) else w
+        radius = np.hypot(np.hypot(gripper.finger_width, gripper.finger_length) / 2,
+                          np.repeat(chunk_max, _CHUNK)[:len(w)] / 2 + tol)   # the numpy path's ball, per chunk
+        count = offered_cells(poses, radius, w / 2 + tol, tree, gripper, cell)
+        return np.minimum(count * cell * cell, gripper.pad_area)
     out = np.zeros(len(poses))
     for start in range(0, len(poses), _CHUNK):
         part = slice(start, start + _CHUNK)

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from opgrasp.planner.config import PlannerConfig
 from opgrasp.planner.contact import PointGrid, contact_grid, pad_contact_areas
@@ -239,7 +238,7 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     centers = voxels.centers[idx] + x * (widths / 2)[:, None]
     e1, e2 = _approach_basis(x, frame[2], frame[0])
     grid = tree if isinstance(tree, PointGrid) else contact_grid(points, normals, gripper, config)
-    kdtree = cKDTree(points) if config.offer_criterion else None   # the offer's silhouette query (offer.py)
+    kdtree = grid   # the offer's silhouette (offer.py) runs on the contact grid: one compiled pass
     areas = pad_contact_areas(centers, x, widths, e1, e2, angles, points, normals, grid, gripper, config)
 
     threshold = config.min_contact_area_frac * gripper.pad_area

@@ -72,6 +72,30 @@ def test_contact_kernel_with_a_reused_grid_and_points_outside_every_ball():
     assert areas.shape == (2, 1, 2) and (areas == 0).all()
 
 
+@pytest.mark.parametrize("gripper", [GRIPPER, Gripper(finger_width=0.017, finger_length=0.017), ODD],
+                         ids=["plate", "franka", "odd"])
+def test_offer_kernel_counts_the_silhouette_the_numpy_definition_counts(gripper):
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    from opgrasp.planner.contact import contact_grid
+    from opgrasp.planner.offer import offered_areas
+    rng = np.random.default_rng(6)
+    cloud = sample_cloud(load_builtin("cylinder").mesh, SamplingConfig(points_count=10800), seed=0)
+    k = 600                                         # over two of offer.py's chunks: their balls differ
+    poses = np.zeros((k, 4, 4))
+    poses[:, :3, :3] = Rotation.random(k, random_state=1).as_matrix()
+    poses[:, :3, 3] = cloud.points[rng.choice(len(cloud), k)] + rng.normal(scale=0.02, size=(k, 3))
+    poses[:, 3, 3] = 1.0
+    widths = rng.uniform(0.0, 0.1, k)
+    config = PlannerConfig()
+    want = offered_areas(poses, widths, cloud.points, cKDTree(cloud.points), gripper, config)
+    got = offered_areas(poses, widths, cloud.points, contact_grid(cloud.points, cloud.normals, gripper, config),
+                        gripper, config)
+    np.testing.assert_array_equal(got, want)
+    assert (want > 0).mean() > 0.3 and (want == 0).any()    # both outcomes occur
+
+
 def _reference_clearance(poses, obstacles, gripper, margin, widths=None):
     """The numpy definition of `hand_clearance` (the code it replaced)."""
     local = np.einsum("kji,kuj->kui", poses[:, :3, :3], obstacles[None] - poses[:, None, :3, 3])
