@@ -126,12 +126,17 @@ def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, points, normal
     for p in range(n_pads):
         covered[:] = False
         c = pad_centers[p]
-        for d in range(3):
-            lo[d] = max(int(np.floor((c[d] - radius - origin[d]) / size)), 0)
-            hi[d] = min(int(np.floor((c[d] + radius - origin[d]) / size)), shape[d] - 1)
-        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
-            continue                                    # the ball misses the points' box
         x0, x1, x2 = x_axes[p, 0], x_axes[p, 1], x_axes[p, 2]
+        for d in range(3):
+            # Only the ball's slab within `tol` of the pad plane can touch: its extent along world
+            # axis d is radius * sqrt(1 - x_d^2) + tol * |x_d| (a hair wider for rounding), which
+            # scans ~1/3 of the ball's cube of cells for a face-aligned pad.
+            xd = x_axes[p, d]
+            reach = min(radius, radius * np.sqrt(max(1.0 - xd * xd, 0.0)) + tol * abs(xd)) * (1 + 1e-9) + 1e-12
+            lo[d] = max(int(np.floor((c[d] - reach - origin[d]) / size)), 0)
+            hi[d] = min(int(np.floor((c[d] + reach - origin[d]) / size)), shape[d] - 1)
+        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
+            continue                                    # the slab misses the points' box
         for i in range(lo[0], hi[0] + 1):
             for j in range(lo[1], hi[1] + 1):
                 base = (i * shape[1] + j) * shape[2]

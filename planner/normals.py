@@ -41,7 +41,7 @@ from numba import njit, prange
 from scipy.spatial import cKDTree
 
 from opgrasp.errors import OpgraspError
-from opgrasp.planner.cloud import OrientedCloud
+from opgrasp.planner.cloud import OrientedCloud, reuse_freed_memory
 from opgrasp.planner.objects import MAX_EXTENT_M
 
 _CHUNK = 65536  # points per batch of the reference PCA: bounds memory at ~ _CHUNK * k * 3 floats
@@ -374,6 +374,7 @@ def estimate_normals(points, *, k: int | None = None, viewpoint=None,
     if k is not None:
         config = NormalConfig(k=k, ambiguous_cos=config.ambiguous_cos,
                               propagation_rounds=config.propagation_rounds)
+    reuse_freed_memory()   # large clouds: big temporaries reuse the heap (cloud.py)
     p = _check_points(points, config.k)
     index = neighbours(p, config.k, workers=workers, progress=progress)
     normals, _ = pca_normals(p, index, workers=workers)
