@@ -21,7 +21,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
+from numba import njit
 
 from opgrasp.planner.config import PlannerConfig
 from opgrasp.planner.voxels import group_codes, key_range, stable_group_order
@@ -82,7 +85,8 @@ def _perpendicular_frame(normals: np.ndarray) -> np.ndarray:
     # Deterministic signs: the largest |component| of each axis is positive.
     z = z * np.sign(z[np.argmax(np.abs(z))])
     x = x * np.sign(x[np.argmax(np.abs(x))])
-    return np.array([x, np.cross(z, x), z])
+    y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]]   # np.cross(z, x)
+    return np.array([x, y, z])
 
 
 def hough_coordinates(normals: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,6 +105,142 @@ def robust_sigmas(coords: np.ndarray, rng: np.random.Generator, trials: int) -> 
 def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int,
                members: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Robust sigmas (descending) and members of (n, 3) points: LMedS minimum-volume ellipsoid.
+
+    Random 4-point subsets give candidate ellipsoids; the one of least volume at the median
+    Mahalanobis distance wins; points beyond the chi-square 97.5 % bound are dropped and the PCA
+    is taken over the rest. `members` (n,) bool marks points within the 99.9 % bound of the final
+    fit: the points that belong to the fitted cluster (None with `members=False`: sigmas only).
+
+    Speed (issue 12): the candidates and the passes over all points are compiled kernels
+    (`_lmeds_kernel`, `_inlier_moments`, `_within`); the random draws are `_robust_fit_numpy`'s,
+    in the same order, and the results agree with it to rounding (tested).
+    """
+    n = len(coords)
+    if n < 8:
+        cov = np.cov(coords.T) if n > 1 else np.zeros((3, 3))
+        return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0, None)), np.ones(n, bool) if members else None
+    coords = np.ascontiguousarray(coords, dtype=float)
+    sample = coords if n <= 600 else coords[rng.choice(n, 600, replace=False)]
+    idx = rng.integers(len(sample), size=(trials, 4))
+    mean, cov, med = _lmeds_kernel(sample, idx)
+    scale = cov * max(med, 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
+    count, mean, cov = _inlier_moments(coords, mean, np.linalg.inv(scale), _CHI2_3_975)
+    if count < 4:
+        count, mean, cov = _inlier_moments(coords, mean, np.zeros((3, 3)), np.inf)
+    sigmas = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))
+    if not members:
+        return sigmas, None
+    return sigmas, _within(coords, mean, np.linalg.inv(cov + 1e-9 * np.eye(3)), _CHI2_3_999)
+
+
+@njit(cache=True, nogil=True)
+def _lmeds_kernel(sample, idx):   # pragma: no cover (compiled)
+    """(mean, covariance, median squared Mahalanobis distance) of the least-volume candidate: per
+    4-point subset its mean and covariance (/3, + 1e-6 I), the median over the sample, volume
+    det(cov) x median^3; the first least volume wins (as np.argmin)."""
+    m = sample.shape[0]
+    xs, ys, zs = sample[:, 0].copy(), sample[:, 1].copy(), sample[:, 2].copy()
+    d = np.empty(m)
+    mu = np.empty(3)
+    c = np.empty((3, 3))
+    best_vol = np.inf
+    best_mean, best_cov, best_med = np.zeros(3), np.eye(3), 1.0
+    for k in range(idx.shape[0]):
+        for a in range(3):
+            mu[a] = (((sample[idx[k, 0], a] + sample[idx[k, 1], a]) + sample[idx[k, 2], a]) + sample[idx[k, 3], a]) / 4.0
+        for a in range(3):
+            for b in range(3):
+                acc = 0.0
+                for q in range(4):
+                    acc += (sample[idx[k, q], a] - mu[a]) * (sample[idx[k, q], b] - mu[b])
+                c[a, b] = acc / 3.0 + (1e-6 if a == b else 0.0)
+        det, i00, i01, i02, i11, i12, i22 = _inverse3(c)
+        # A candidate loses when its median is at least `beat` (its volume then is not less than
+        # the best's, with a margin for rounding): once h + 1 of the m distances reach `beat` the
+        # median does, so most candidates stop early and only new leaders need the median.
+        beat = (best_vol / det) ** (1.0 / 3.0) * (1.0 + 1e-9) if best_vol < np.inf else np.inf
+        reached = 0
+        for lo in range(0, m, 64):          # blocks without branches (SIMD), a test per block
+            for j in range(lo, min(lo + 64, m)):
+                x0, x1, x2 = xs[j] - mu[0], ys[j] - mu[1], zs[j] - mu[2]
+                d[j] = (i00 * x0 * x0 + i11 * x1 * x1 + i22 * x2 * x2
+                        + 2.0 * (i01 * x0 * x1 + i02 * x0 * x2 + i12 * x1 * x2))
+                reached += d[j] >= beat
+            if reached > m // 2:
+                break
+        if reached > m // 2:
+            continue
+        med = np.median(d)
+        volume = det * med ** 3
+        if volume < best_vol:
+            best_vol = volume
+            best_mean, best_cov, best_med = mu.copy(), c.copy(), med
+    return best_mean, best_cov, best_med
+
+
+@njit(cache=True, nogil=True)
+def _inverse3(c):   # pragma: no cover (compiled)
+    """det and the upper triangle of the inverse of a symmetric 3 x 3 matrix (adjugate / det)."""
+    a00 = c[1, 1] * c[2, 2] - c[1, 2] * c[1, 2]
+    a01 = c[0, 2] * c[1, 2] - c[0, 1] * c[2, 2]
+    a02 = c[0, 1] * c[1, 2] - c[0, 2] * c[1, 1]
+    det = c[0, 0] * a00 + c[0, 1] * a01 + c[0, 2] * a02
+    a11 = c[0, 0] * c[2, 2] - c[0, 2] * c[0, 2]
+    a12 = c[0, 1] * c[0, 2] - c[0, 0] * c[1, 2]
+    a22 = c[0, 0] * c[1, 1] - c[0, 1] * c[0, 1]
+    return det, a00 / det, a01 / det, a02 / det, a11 / det, a12 / det, a22 / det
+
+
+@njit(cache=True, nogil=True)
+def _inlier_moments(coords, mean, inv, bound):   # pragma: no cover (compiled)
+    """Count, mean and covariance (n - 1) of the points within `bound` of the quadratic form
+    (p - mean)^T inv (p - mean) (two passes, as np.mean and np.cov)."""
+    n = coords.shape[0]
+    inside = np.zeros(n, np.bool_)
+    s = np.zeros(3)
+    count = 0
+    for i in range(n):
+        x0, x1, x2 = coords[i, 0] - mean[0], coords[i, 1] - mean[1], coords[i, 2] - mean[2]
+        q = (inv[0, 0] * x0 * x0 + inv[1, 1] * x1 * x1 + inv[2, 2] * x2 * x2
+             + (inv[0, 1] + inv[1, 0]) * x0 * x1 + (inv[0, 2] + inv[2, 0]) * x0 * x2 + (inv[1, 2] + inv[2, 1]) * x1 * x2)
+        if q <= bound:
+            inside[i] = True
+            count += 1
+            for a in range(3):
+                s[a] += coords[i, a]
+    m = s / max(count, 1)
+    cov = np.zeros((3, 3))
+    for i in range(n):
+        if inside[i]:
+            x0, x1, x2 = coords[i, 0] - m[0], coords[i, 1] - m[1], coords[i, 2] - m[2]
+            cov[0, 0] += x0 * x0
+            cov[0, 1] += x0 * x1
+            cov[0, 2] += x0 * x2
+            cov[1, 1] += x1 * x1
+            cov[1, 2] += x1 * x2
+            cov[2, 2] += x2 * x2
+    cov[1, 0], cov[2, 0], cov[2, 1] = cov[0, 1], cov[0, 2], cov[1, 2]
+    return count, m, cov / max(count - 1, 1)
+
+
+@njit(cache=True, nogil=True)
+def _within(coords, mean, inv, bound):   # pragma: no cover (compiled)
+    """(n,) bool: (p - mean)^T inv (p - mean) <= bound."""
+    n = coords.shape[0]
+    out = np.empty(n, np.bool_)
+    for i in range(n):
+        x0, x1, x2 = coords[i, 0] - mean[0], coords[i, 1] - mean[1], coords[i, 2] - mean[2]
+        q = (inv[0, 0] * x0 * x0 + inv[1, 1] * x1 * x1 + inv[2, 2] * x2 * x2
+             + (inv[0, 1] + inv[1, 0]) * x0 * x1 + (inv[0, 2] + inv[2, 0]) * x0 * x2 + (inv[1, 2] + inv[2, 1]) * x1 * x2)
+        out[i] = q <= bound
+    return out
+
+
+def _robust_fit_numpy(coords: np.ndarray, rng: np.random.Generator, trials: int,
+               members: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """`robust_fit` in vectorised numpy (the code the kernels replaced): the tests' reference.
+
+    Robust sigmas (descending) and members of (n, 3) points: LMedS minimum-volume ellipsoid.
 
     Random 4-point subsets give candidate ellipsoids; the one of least volume at the median
     Mahalanobis distance wins; points beyond the chi-square 97.5 % bound are dropped and the PCA
@@ -174,11 +314,27 @@ def _local_coords(normals, rho, config: PlannerConfig, normal_sum=None) -> tuple
     frame = _perpendicular_frame(normals)
     mean = normals.sum(axis=0) if normal_sum is None else normal_sum
     # Rotate about the pole so the mean normal sits at phi = 0 (keeps a cluster away from the wrap).
-    phi0 = np.arctan2(mean @ frame[1], mean @ frame[0])
-    theta, phi = hough_coordinates(normals, frame)
-    phi = np.angle(np.exp(1j * (phi - phi0)))
-    coords = np.column_stack([theta / config.theta_bin, phi / config.phi_bin, rho / config.rho_bin])
+    phi0 = float(np.arctan2(mean @ frame[1], mean @ frame[0]))
+    coords = _coords_kernel(np.ascontiguousarray(normals, dtype=float), np.ascontiguousarray(rho, dtype=float),
+                            frame, phi0, config.theta_bin, config.phi_bin, config.rho_bin)
     return coords, frame[2]
+
+
+@njit(cache=True, nogil=True)
+def _coords_kernel(normals, rho, frame, phi0, theta_bin, phi_bin, rho_bin):   # pragma: no cover (compiled)
+    """(n, 3) theta, phi - phi0 wrapped to [-pi, pi] (as np.angle(exp(1j x))), rho, in bin widths."""
+    out = np.empty((normals.shape[0], 3))
+    c, s = math.cos(phi0), math.sin(phi0)
+    for i in range(normals.shape[0]):
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        lx = n0 * frame[0, 0] + n1 * frame[0, 1] + n2 * frame[0, 2]
+        ly = n0 * frame[1, 0] + n1 * frame[1, 1] + n2 * frame[1, 2]
+        lz = n0 * frame[2, 0] + n1 * frame[2, 1] + n2 * frame[2, 2]
+        # phi - phi0 wrapped: the angle in the frame turned by phi0 about the pole (one atan2)
+        out[i, 0] = math.acos(min(max(lz, -1.0), 1.0)) / theta_bin
+        out[i, 1] = math.atan2(c * ly - s * lx, c * lx + s * ly) / phi_bin
+        out[i, 2] = rho[i] / rho_bin
+    return out
 
 
 def _classify(sigmas: np.ndarray, config: PlannerConfig) -> int:
@@ -189,16 +345,36 @@ def _classify(sigmas: np.ndarray, config: PlannerConfig) -> int:
     return OTHER
 
 
-def _bin_index(theta, phi, rho, config: PlannerConfig):
-    """(n, 3) integer bins centred on 0; the two polar caps are single bins (phi index 0)."""
+def _bin_index(points, normals, centroid, frame, config: PlannerConfig):
+    """rho (n,) = (p - centroid) . n, and (n, 3) integer bins of (theta, phi, rho) in `frame`,
+    centred on 0; the two polar caps are single bins (phi index 0). One compiled pass."""
     n_theta = int(round(np.pi / config.theta_bin))
     n_phi = max(int(round(2 * np.pi / config.phi_bin)), 1)
-    ti = np.clip(np.rint(theta / config.theta_bin).astype(np.int64), 0, n_theta)
-    pj = np.mod(np.rint(phi / config.phi_bin).astype(np.int64), n_phi)
-    cap = (ti == 0) | (ti == n_theta)
-    pj = np.where(cap, 0, pj)
-    rk = np.rint(rho / config.rho_bin).astype(np.int64)
-    return np.column_stack([ti, pj, rk]), n_theta, n_phi
+    rho, keys = _bin_kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(normals, dtype=float),
+                            np.asarray(centroid, dtype=float), frame, config.theta_bin, config.phi_bin, config.rho_bin,
+                            n_theta, n_phi)
+    return rho, keys, n_theta, n_phi
+
+
+@njit(cache=True, nogil=True)
+def _bin_kernel(points, normals, centroid, frame, theta_bin, phi_bin, rho_bin, n_theta, n_phi):   # pragma: no cover
+    """What `hough_coordinates` and rint(. / bin) give, per point, without (n,) temporaries."""
+    n = points.shape[0]
+    rho = np.empty(n)
+    keys = np.empty((n, 3), np.int64)
+    for i in range(n):
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        r = (points[i, 0] - centroid[0]) * n0 + (points[i, 1] - centroid[1]) * n1 + (points[i, 2] - centroid[2]) * n2
+        lx = n0 * frame[0, 0] + n1 * frame[0, 1] + n2 * frame[0, 2]
+        ly = n0 * frame[1, 0] + n1 * frame[1, 1] + n2 * frame[1, 2]
+        lz = n0 * frame[2, 0] + n1 * frame[2, 1] + n2 * frame[2, 2]
+        ti = min(max(int(np.rint(math.acos(min(max(lz, -1.0), 1.0)) / theta_bin)), 0), n_theta)
+        pj = int(np.rint(math.atan2(ly, lx) / phi_bin)) % n_phi
+        rho[i] = r
+        keys[i, 0] = ti
+        keys[i, 1] = 0 if (ti == 0 or ti == n_theta) else pj
+        keys[i, 2] = int(np.rint(r / rho_bin))
+    return rho, keys
 
 
 def _neighbours(key, n_theta, n_phi):
@@ -245,10 +421,8 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     rng = np.random.default_rng(config.seed)
     n = len(points)
     centroid = points.mean(axis=0)
-    rho = np.einsum("ij,ij->i", points - centroid, normals)
     frame = _perpendicular_frame(normals)
-    theta, phi = hough_coordinates(normals, frame)
-    keys, n_theta, n_phi = _bin_index(theta, phi, rho, config)
+    rho, keys, n_theta, n_phi = _bin_index(points, normals, centroid, frame, config)
 
     low, span = key_range(keys)
     code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])

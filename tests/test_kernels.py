@@ -223,3 +223,41 @@ def test_grid_neighbours_are_the_kdtree_neighbours(kind):
     np.testing.assert_array_equal(got_d, want_d)         # the same distances, nearest first
     if kind != "duplicates":                               # ties aside, the same points
         assert all(set(a) == set(b) for a, b in zip(got.tolist(), want.tolist()))
+
+
+@pytest.mark.parametrize("n", [50, 600, 5000])
+def test_lmeds_kernels_fit_what_the_numpy_definition_fits(n):
+    from opgrasp.planner.hough import _robust_fit_numpy, robust_fit
+    rng = np.random.default_rng(8)
+    core = rng.normal(scale=[0.1, 0.05, 0.2], size=(n, 3)) @ _random_frames(rng, 3)[0]
+    coords = np.vstack([core, rng.uniform(-3, 3, size=(n // 10, 3))])     # a tenth outliers
+    got_sig, got_members = robust_fit(coords, np.random.default_rng(n), 64)
+    want_sig, want_members = _robust_fit_numpy(coords, np.random.default_rng(n), 64)
+    np.testing.assert_allclose(got_sig, want_sig, rtol=1e-9)
+    np.testing.assert_array_equal(got_members, want_members)
+    assert 0.8 < got_members[:n].mean() and got_members[n:].mean() < 0.5      # the outliers are not members
+
+
+def test_hough_coordinate_kernels_are_the_numpy_coordinates():
+    from opgrasp.planner.hough import _bin_index, _local_coords, _perpendicular_frame, hough_coordinates
+    cloud = sample_cloud(load_builtin("cylinder").mesh, SamplingConfig(points_count=20000), seed=0)
+    config = PlannerConfig.paper()
+    centroid = cloud.points.mean(axis=0)
+    frame = _perpendicular_frame(cloud.normals)
+    rho, keys, n_theta, n_phi = _bin_index(cloud.points, cloud.normals, centroid, frame, config)
+    want_rho = np.einsum("ij,ij->i", cloud.points - centroid, cloud.normals)
+    theta, phi = hough_coordinates(cloud.normals, frame)
+    ti = np.clip(np.rint(theta / config.theta_bin).astype(np.int64), 0, n_theta)
+    pj = np.where((ti == 0) | (ti == n_theta), 0, np.mod(np.rint(phi / config.phi_bin).astype(np.int64), n_phi))
+    np.testing.assert_allclose(rho, want_rho, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(keys, np.column_stack([ti, pj, np.rint(want_rho / config.rho_bin).astype(np.int64)]))
+    assert len(np.unique(keys, axis=0)) > 10
+    coords, pole = _local_coords(cloud.normals, want_rho, config)
+    local = _perpendicular_frame(cloud.normals)
+    mean = cloud.normals.sum(axis=0)
+    theta, phi = hough_coordinates(cloud.normals, local)
+    phi = np.angle(np.exp(1j * (phi - np.arctan2(mean @ local[1], mean @ local[0]))))
+    want = np.column_stack([theta / config.theta_bin, phi / config.phi_bin, want_rho / config.rho_bin])
+    wrapped = np.abs(np.abs(phi) - np.pi) < 1e-9                  # +-pi may come out either side
+    np.testing.assert_allclose(coords[~wrapped], want[~wrapped], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(pole, local[2])
