@@ -14,17 +14,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from numba import njit
 
 from opgrasp.planner.config import PlannerConfig
 from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import CYLINDER, PLANE
 from opgrasp.planner.voxels import VoxelGrid
-
-# Weight of normal opposition against distance in the 6-D pair query (any value is exact; 0.5
-# returns the fewest candidate pairs on the paper's box).
-_NORMAL_WEIGHT = 0.5
-
 
 @dataclass(frozen=True)
 class Opposing:
@@ -35,27 +30,94 @@ class Opposing:
     depth: np.ndarray
 
 
-def _opposed_ball_pairs(c, n, query, radius, max_angle: float) -> tuple[np.ndarray, np.ndarray]:
+def _opposed_ball_pairs(c, n, query, radius, plane, half_w: float, tan_cone: float, reach: float,
+                        min_depth: float, max_angle: float) -> tuple[np.ndarray, np.ndarray]:
     """(a, b) with c_b within radius_a of query_a and n_b within `max_angle` of -n_a.
 
-    One 6-D ball query over (position, scaled normal) returns a superset: opposition then counts
-    like distance, so a box's own and adjacent faces (|n_a + n_b| >= 1.4) drop out in the tree
-    instead of in numpy. Both exact conditions are applied after.
+    The candidates come from a compiled scan of a grid of the voxel centres (`_candidates`):
+    per voxel a, the cells under its search region (the part of its ball near the line along
+    -n_a, deeper than `min_depth`; plane (v,) bool: a plane's region), tested with a rounding margin.
+    Both exact conditions are applied after, in numpy, as before (issue 12: this replaces a
+    6-D KD-tree query and numpy filters over ~10x more pairs).
     """
-    r_max = float(radius.max())
-    gap = np.sqrt(2.0 - 2.0 * np.cos(max_angle))          # largest |n_a + n_b| of an opposed pair
-    scale = _NORMAL_WEIGHT * r_max / gap
-    queries = cKDTree(np.hstack([query, -scale * n]))
-    voxels = cKDTree(np.hstack([c, scale * n]))
-    bound = r_max * np.hypot(1.0, _NORMAL_WEIGHT)
-    pairs = queries.sparse_distance_matrix(voxels, bound, output_type="ndarray")
-    a, b = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    origin = c.min(axis=0)
+    extent = c.max(axis=0) - origin
+    size = max(half_w, float(np.cbrt(np.prod(extent + half_w) / (1 << 22))))   # cells of a plate's half width, <= 4M
+    shape = np.floor(extent / size).astype(np.int64) + 1
+    keys = np.minimum(np.floor((c - origin) / size).astype(np.int64), shape - 1)
+    code = (keys[:, 0] * shape[1] + keys[:, 1]) * shape[2] + keys[:, 2]
+    order = np.argsort(code, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(code, minlength=int(np.prod(shape))))]).astype(np.int64)
+    a, b = _candidates(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, np.cos(max_angle),
+                       origin, size, shape, start, order)
     # Gathers by np.take and masks by flatnonzero: several times faster than fancy/boolean indexing.
     opposed = np.flatnonzero(np.einsum("ij,ij->i", np.take(n, a, axis=0), np.take(n, b, axis=0)) <= -np.cos(max_angle))
     a, b = np.take(a, opposed), np.take(b, opposed)
     off = np.take(c, b, axis=0) - np.take(query, a, axis=0)
     inside = np.flatnonzero(np.einsum("ij,ij->i", off, off) <= np.take(radius, a) ** 2)
     return np.take(a, inside), np.take(b, inside)
+
+
+@njit(cache=True, nogil=True)
+def _candidates(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, cos_max, origin, size, shape,
+                start, order):   # pragma: no cover (compiled)
+    """Pairs (a, b) that may pass: opposed normals, b in a's ball, deeper than `min_depth` along
+    -n_a and within `half_w` of that line (a plane; else hypot(half_w, the cone's half width),
+    what `find_opposing`'s regions allow); every test loosened by 1e-9 relative."""
+    v = c.shape[0]
+    cap = 4 * v + 16
+    out_a = np.empty(cap, np.int64)
+    out_b = np.empty(cap, np.int64)
+    k = 0
+    lo = np.zeros(3, np.int64)
+    hi = np.zeros(3, np.int64)
+    loose = 1.0 + 1e-9
+    for a in range(v):
+        r = radius[a]
+        t0 = max(min_depth, reach / 2 - r)                 # depth range the ball allows
+        t1 = reach / 2 + r
+        wide = half_w if plane[a] else np.hypot(half_w, half_w + t1 * tan_cone)
+        for d in range(3):
+            side = wide * np.sqrt(max(1.0 - n[a, d] * n[a, d], 0.0)) * loose + 1e-12
+            e0, e1 = c[a, d] - t0 * n[a, d], c[a, d] - t1 * n[a, d]
+            low = max(min(e0, e1) - side, query[a, d] - r * loose)
+            high = min(max(e0, e1) + side, query[a, d] + r * loose)
+            lo[d] = max(int(np.floor((low - origin[d]) / size)), 0)
+            hi[d] = min(int(np.floor((high - origin[d]) / size)), shape[d] - 1)
+        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
+            continue
+        for i in range(lo[0], hi[0] + 1):
+            for j in range(lo[1], hi[1] + 1):
+                base = (i * shape[1] + j) * shape[2]
+                for q in range(start[base + lo[2]], start[base + hi[2] + 1]):
+                    b = order[q]
+                    if n[a, 0] * n[b, 0] + n[a, 1] * n[b, 1] + n[a, 2] * n[b, 2] > -cos_max + 1e-9:
+                        continue
+                    o0, o1, o2 = c[b, 0] - query[a, 0], c[b, 1] - query[a, 1], c[b, 2] - query[a, 2]
+                    if o0 * o0 + o1 * o1 + o2 * o2 > r * r * loose:
+                        continue
+                    w0, w1, w2 = c[b, 0] - c[a, 0], c[b, 1] - c[a, 1], c[b, 2] - c[a, 2]
+                    depth = -(w0 * n[a, 0] + w1 * n[a, 1] + w2 * n[a, 2])
+                    if depth <= min_depth - 1e-9:
+                        continue
+                    l0, l1, l2 = w0 + depth * n[a, 0], w1 + depth * n[a, 1], w2 + depth * n[a, 2]
+                    bound = half_w if plane[a] else np.hypot(half_w, half_w + max(depth, 0.0) * tan_cone)
+                    if l0 * l0 + l1 * l1 + l2 * l2 > bound * bound * loose + 1e-18:
+                        continue
+                    if k == cap:
+                        cap *= 2
+                        out_a = _grown(out_a, cap)
+                        out_b = _grown(out_b, cap)
+                    out_a[k], out_b[k] = a, b
+                    k += 1
+    return out_a[:k].copy(), out_b[:k].copy()
+
+
+@njit(cache=True, nogil=True)
+def _grown(arr, cap):   # pragma: no cover (compiled)
+    out = np.empty(cap, arr.dtype)
+    out[:arr.shape[0]] = arr
+    return out
 
 
 def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> Opposing:
@@ -70,7 +132,9 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     half_w = gripper.finger_width / 2
     widen = np.where(voxels.labels == PLANE, 0.0, reach * np.tan(config.cone_half_angle))
     radius = np.hypot(reach / 2, half_w + widen)
-    a, b = _opposed_ball_pairs(c, n, c - n * (reach / 2), radius, config.opposing_max_angle)
+    min_depth = config.voxel_size / 2 if config.opposing_min_depth is None else config.opposing_min_depth
+    a, b = _opposed_ball_pairs(c, n, c - n * (reach / 2), radius, voxels.labels == PLANE, half_w,
+                               float(np.tan(config.cone_half_angle)), reach, min_depth, config.opposing_max_angle)
 
     c_a, c_b, n_a, axes_a = (np.take(arr, idx, axis=0) for arr, idx in ((c, a), (c, b), (n, a), (voxels.axes, a)))
     d = np.einsum("ij,ij->i", c_a - c_b, n_a)
@@ -86,7 +150,6 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     in_region = np.where(label == PLANE, total <= half_w,
                          np.where((label == CYLINDER) & (axis_len > 0.5),
                                   (along <= half_w) & (across <= cone), total <= cone))
-    min_depth = config.voxel_size / 2 if config.opposing_min_depth is None else config.opposing_min_depth
     ok = np.flatnonzero(in_region & (d > min_depth))
     a, b, d = np.take(a, ok), np.take(b, ok), np.take(d, ok)
     # By voxel, nearest first (ties: lower b); a partner within half a voxel (the other face of a

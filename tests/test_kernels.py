@@ -261,3 +261,30 @@ def test_hough_coordinate_kernels_are_the_numpy_coordinates():
     wrapped = np.abs(np.abs(phi) - np.pi) < 1e-9                  # +-pi may come out either side
     np.testing.assert_allclose(coords[~wrapped], want[~wrapped], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(pole, local[2])
+
+
+@pytest.mark.parametrize("name", ["box", "cylinder", "sphere"])
+@pytest.mark.parametrize("preset", ["paper", "everyday"])
+def test_opposing_scan_finds_the_partners_all_pairs_find(name, preset, monkeypatch):
+    """The grid scan against every (a, b) pair through the same exact tests."""
+    import opgrasp.planner.opposing as opposing
+    from opgrasp.planner.hough import classify_shapes
+    from opgrasp.planner.voxels import voxelize
+    config = PlannerConfig.paper() if preset == "paper" else PlannerConfig()
+    cloud = sample_cloud(load_builtin(name).mesh, SamplingConfig(points_count=8000), seed=0)
+    h = classify_shapes(cloud.points, cloud.normals, config)
+    vox = voxelize(cloud.points, cloud.normals, h.labels, h.cluster, h.cluster_axes, h.centroid, config)
+    got = opposing.find_opposing(vox, GRIPPER, config)
+
+    def every_pair(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, max_angle):
+        a, b = (g.ravel() for g in np.meshgrid(np.arange(len(c)), np.arange(len(c)), indexing="ij"))
+        opposed = np.einsum("ij,ij->i", n[a], n[b]) <= -np.cos(max_angle)
+        off = c[b] - query[a]
+        inside = np.einsum("ij,ij->i", off, off) <= radius[a] ** 2
+        return a[opposed & inside], b[opposed & inside]
+
+    monkeypatch.setattr(opposing, "_opposed_ball_pairs", every_pair)
+    want = opposing.find_opposing(vox, GRIPPER, config)
+    np.testing.assert_array_equal(got.partner, want.partner)
+    np.testing.assert_array_equal(got.depth, want.depth)
+    assert got.keep.sum() > 100 and (got.partner[got.keep] >= 0).all()
