@@ -218,21 +218,25 @@ def _covered_cells(pad, u, v, angles, n_pads: int, gripper: Gripper, cell: float
 
 
 def offered_cells(poses: np.ndarray, radius: np.ndarray, half_depth: np.ndarray, grid: PointGrid,
-                  gripper: Gripper, cell: float) -> np.ndarray:
+                  gripper: Gripper, cell: float, limit: np.ndarray | None = None) -> np.ndarray:
     """(k,) pad cells of each (k, 4, 4) pose into which a point of `grid` projects that lies within
     `radius` (k,) of the pose's centre and within `half_depth` (k,) of its pad midplane along x: the
-    silhouette `offer.offered_areas` defines (its numpy path is the reference), in one compiled pass."""
+    silhouette `offer.offered_areas` defines (its numpy path is the reference), in one compiled pass.
+
+    limit : (k,) cells; a pose's count stops as soon as it exceeds its limit (the caller only asks
+    whether it does), so it is exact up to the limit and above it otherwise."""
     poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 4, 4)
     n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
     n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
+    limit = np.full(len(poses), np.inf) if limit is None else np.ascontiguousarray(limit, dtype=float)
     return _offer_cells(poses, np.ascontiguousarray(radius, dtype=float), np.ascontiguousarray(half_depth, dtype=float),
                         grid.points, grid.origin, grid.size, grid.shape, grid.start,
-                        gripper.finger_width / 2, gripper.finger_length / 2, cell, n_y, n_z)
+                        gripper.finger_width / 2, gripper.finger_length / 2, cell, n_y, n_z, limit)
 
 
 @njit(cache=True, nogil=True)
 def _offer_cells(poses, radius, half_depth, points, origin, size, shape, start, half_w, half_l, cell,
-                 n_y, n_z):   # pragma: no cover (compiled)
+                 n_y, n_z, limit):   # pragma: no cover (compiled)
     """Per pose, the points of the grid cells under the box of the pad cells (within the ball),
     tested as offer.py's numpy path does, operation for operation."""
     k = poses.shape[0]
@@ -257,22 +261,58 @@ def _offer_cells(poses, radius, half_depth, points, origin, size, shape, start, 
         if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
             continue
         r2 = rad * rad
+        # A grid cell is scanned only when it may meet the pose's box: its centre within the box's
+        # half extent plus the cell's half extent along each of the box's axes (a tilted box's
+        # axis-aligned bounds hold several times the points it does).
+        h = size / 2 * (1 + 1e-6) + 1e-9
+        ax = h * (abs(R[0, 0]) + abs(R[1, 0]) + abs(R[2, 0])) + half_depth[p]
+        ay = h * (abs(R[0, 1]) + abs(R[1, 1]) + abs(R[2, 1])) + ext_y
+        az = h * (abs(R[0, 2]) + abs(R[1, 2]) + abs(R[2, 2])) + ext_z
+        count = 0
         for i in range(lo[0], hi[0] + 1):
+            if count > limit[p]:
+                break
+            g0 = origin[0] + (i + 0.5) * size - R[0, 3]
             for j in range(lo[1], hi[1] + 1):
+                if count > limit[p]:
+                    break
+                g1 = origin[1] + (j + 0.5) * size - R[1, 3]
                 base = (i * shape[1] + j) * shape[2]
-                for q in range(start[base + lo[2]], start[base + hi[2] + 1]):
-                    r0 = points[q, 0] - R[0, 3]
-                    r1 = points[q, 1] - R[1, 3]
-                    r2_ = points[q, 2] - R[2, 3]
-                    if r0 * r0 + r1 * r1 + r2_ * r2_ > r2:
+                for kz in range(lo[2], hi[2] + 1):
+                    if start[base + kz] == start[base + kz + 1]:
                         continue
-                    if abs(r0 * R[0, 0] + r1 * R[1, 0] + r2_ * R[2, 0]) > half_depth[p]:
+                    g2 = origin[2] + (kz + 0.5) * size - R[2, 3]
+                    if (abs(g0 * R[0, 0] + g1 * R[1, 0] + g2 * R[2, 0]) > ax
+                            or abs(g0 * R[0, 1] + g1 * R[1, 1] + g2 * R[2, 1]) > ay
+                            or abs(g0 * R[0, 2] + g1 * R[1, 2] + g2 * R[2, 2]) > az):
                         continue
-                    u = r0 * R[0, 2] + r1 * R[1, 2] + r2_ * R[2, 2]
-                    v = -(r0 * R[0, 1] + r1 * R[1, 1] + r2_ * R[2, 1])
-                    iy = np.floor((u * 0.0 - v * 1.0 + half_w) / cell)
-                    iz = np.floor((u * 1.0 + v * 0.0 + half_l) / cell)
-                    if iy >= 0 and iy < n_y and iz >= 0 and iz < n_z:
-                        covered[int(iy) * n_z + int(iz)] = True
-        counts[p] = covered[:n_cells].sum()
+                    count += _offer_mark(points, start[base + kz], start[base + kz + 1], R, r2, half_depth[p],
+                                         half_w, half_l, cell, n_y, n_z, covered)
+                    if count > limit[p]:
+                        break
+        counts[p] = count
     return counts
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _offer_mark(points, q0, q1, R, r2, half_depth, half_w, half_l, cell, n_y, n_z, covered):   # pragma: no cover
+    """Mark the pad cells of points q0:q1 that lie in the ball and between the pads (offer.py's
+    tests); the number of cells newly marked."""
+    new = 0
+    for q in range(q0, q1):
+        r0 = points[q, 0] - R[0, 3]
+        r1 = points[q, 1] - R[1, 3]
+        r2_ = points[q, 2] - R[2, 3]
+        if r0 * r0 + r1 * r1 + r2_ * r2_ > r2:
+            continue
+        if abs(r0 * R[0, 0] + r1 * R[1, 0] + r2_ * R[2, 0]) > half_depth:
+            continue
+        u = r0 * R[0, 2] + r1 * R[1, 2] + r2_ * R[2, 2]
+        v = -(r0 * R[0, 1] + r1 * R[1, 1] + r2_ * R[2, 1])
+        iy = np.floor((u * 0.0 - v * 1.0 + half_w) / cell)
+        iz = np.floor((u * 1.0 + v * 0.0 + half_l) / cell)
+        if iy >= 0 and iy < n_y and iz >= 0 and iz < n_z:
+            slot = int(iy) * n_z + int(iz)
+            new += not covered[slot]
+            covered[slot] = True
+    return new

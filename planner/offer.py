@@ -28,12 +28,13 @@ _CHUNK = 256   # poses per tree query: bounds the (pairs,) temporaries on dense 
 
 
 def offered_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, tree: cKDTree,
-                  gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> np.ndarray:
+                  gripper: Gripper, config: PlannerConfig = PlannerConfig(), limit=None) -> np.ndarray:
     """(k,) m^2, the object's silhouette between the pads of (k, 4, 4) poses, in pad cells.
 
     The two pads face each other across the same slab, so one silhouette serves both.
     tree : a `contact.PointGrid` of `points` (the search's: one compiled pass, issue 12) or a
-    cKDTree (the vectorised numpy definition, the kernel's reference).
+    cKDTree (the vectorised numpy definition, the kernel's reference). limit : (k,) m^2, with a
+    grid only: a pose's area is exact up to its limit, and above the limit where it exceeds it.
     """
     cell, tol = config.contact_cell, config.contact_tolerance
     if isinstance(tree, PointGrid):
@@ -41,7 +42,8 @@ def offered_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, tre
         chunk_max = np.maximum.reduceat(w, np.arange(0, len(w), _CHUNK)) if len(w) else w
         radius = np.hypot(np.hypot(gripper.finger_width, gripper.finger_length) / 2,
                           np.repeat(chunk_max, _CHUNK)[:len(w)] / 2 + tol)   # the numpy path's ball, per chunk
-        count = offered_cells(poses, radius, w / 2 + tol, tree, gripper, cell)
+        cells = None if limit is None else np.asarray(limit, dtype=float) / (cell * cell) * (1 + 1e-9) + 1e-9
+        count = offered_cells(poses, radius, w / 2 + tol, tree, gripper, cell, cells)
         return np.minimum(count * cell * cell, gripper.pad_area)
     out = np.zeros(len(poses))
     for start in range(0, len(poses), _CHUNK):
@@ -69,7 +71,13 @@ def area_accepted(areas: np.ndarray, poses: np.ndarray, widths: np.ndarray, poin
     if not config.offer_criterion:
         return ok
     test = np.flatnonzero(~ok & (touched >= config.offer_floor))
+    # The offer is at most the pad (`offered_areas` caps it): a pad touching offer_min_frac of the
+    # pad passes without it, and the silhouette is counted only until it rules a pose out.
+    sure = touched[test] >= config.offer_min_frac * gripper.pad_area
+    ok[test[sure]] = True
+    test = test[~sure]
     if len(test):
-        offered = offered_areas(poses[test], widths[test], points, tree, gripper, config)
+        limit = (touched[test] / config.offer_min_frac if config.offer_min_frac > 0 else None) if isinstance(tree, PointGrid) else None
+        offered = offered_areas(poses[test], widths[test], points, tree, gripper, config, limit)
         ok[test] = touched[test] >= config.offer_min_frac * offered
     return ok

@@ -94,6 +94,12 @@ def test_offer_kernel_counts_the_silhouette_the_numpy_definition_counts(gripper)
                         gripper, config)
     np.testing.assert_array_equal(got, want)
     assert (want > 0).mean() > 0.3 and (want == 0).any()    # both outcomes occur
+    limit = rng.uniform(0, gripper.pad_area, k)            # counted only until the limit is passed
+    capped = offered_areas(poses, widths, cloud.points, contact_grid(cloud.points, cloud.normals, gripper, config),
+                           gripper, config, limit)
+    below = want <= limit
+    np.testing.assert_array_equal(capped[below], want[below])
+    assert (capped[~below] > limit[~below]).all() and (capped[~below] <= want[~below]).all() and (~below).any()
 
 
 def _reference_clearance(poses, obstacles, gripper, margin, widths=None):
