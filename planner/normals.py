@@ -146,55 +146,65 @@ def grid_neighbours(points: np.ndarray, k: int, workers: int = -1, progress: boo
 @njit(cache=True, parallel=True, nogil=True)
 def _grid_knn(points, cell_points, cell_index, start, shape, origin, size, queries, out):   # pragma: no cover
     k = out.shape[1]
-    for qi in prange(queries.shape[0]):
-        i = queries[qi]
-        best_d = np.full(k, np.inf)
-        best_j = np.full(k, -1, np.int64)
+    chunk = 256                                  # queries per task: scratch arrays once per task
+    for t in prange((queries.shape[0] + chunk - 1) // chunk):
+        best_d = np.empty(k)
+        best_j = np.empty(k, np.int64)
         c = np.empty(3, np.int64)
-        for d in range(3):
-            c[d] = min(max(int(np.floor((points[i, d] - origin[d]) / size)), 0), shape[d] - 1)
-        found = 0
-        ring = 0
-        while True:
-            lo0, hi0 = max(c[0] - ring, 0), min(c[0] + ring, shape[0] - 1)
-            lo1, hi1 = max(c[1] - ring, 0), min(c[1] + ring, shape[1] - 1)
-            lo2, hi2 = max(c[2] - ring, 0), min(c[2] + ring, shape[2] - 1)
-            for a in range(lo0, hi0 + 1):
-                for b in range(lo1, hi1 + 1):
-                    shell = abs(a - c[0]) == ring or abs(b - c[1]) == ring
-                    base = (a * shape[1] + b) * shape[2]
-                    for z in range(lo2, hi2 + 1):
-                        if not shell and abs(z - c[2]) != ring:
-                            continue                 # inside: searched in an earlier ring
-                        for q in range(start[base + z], start[base + z + 1]):
-                            d0 = cell_points[q, 0] - points[i, 0]
-                            d1 = cell_points[q, 1] - points[i, 1]
-                            d2 = cell_points[q, 2] - points[i, 2]
-                            dist = d0 * d0 + d1 * d1 + d2 * d2
-                            if found == k and dist >= best_d[k - 1]:
-                                continue
-                            j = min(found, k - 1)        # insertion into the sorted k best
-                            while j > 0 and best_d[j - 1] > dist:
-                                best_d[j] = best_d[j - 1]
-                                best_j[j] = best_j[j - 1]
-                                j -= 1
-                            best_d[j] = dist
-                            best_j[j] = cell_index[q]
-                            if found < k:
-                                found += 1
-            # Distance from the point to the searched cube's outside (a face at the grid's edge
-            # has nothing beyond it): every unsearched point lies at least this far.
-            gap = np.inf
-            for d, lo, hi in ((0, lo0, hi0), (1, lo1, hi1), (2, lo2, hi2)):
-                if lo > 0:
-                    gap = min(gap, points[i, d] - (origin[d] + lo * size))
-                if hi < shape[d] - 1:
-                    gap = min(gap, origin[d] + (hi + 1) * size - points[i, d])
-            if gap == np.inf or (found == k and best_d[k - 1] <= gap * gap):
-                break
-            ring += 1
-        for j in range(k):
-            out[i, j] = best_j[j]
+        for qi in range(t * chunk, min((t + 1) * chunk, queries.shape[0])):
+            _knn_one(points, cell_points, cell_index, start, shape, origin, size, queries[qi], out, best_d, best_j, c)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _knn_one(points, cell_points, cell_index, start, shape, origin, size, i, out, best_d, best_j, c):   # pragma: no cover
+    """The k nearest of point i into out[i] (best_d, best_j, c: scratch)."""
+    k = out.shape[1]
+    best_d[:] = np.inf
+    best_j[:] = -1
+    for d in range(3):
+        c[d] = min(max(int(np.floor((points[i, d] - origin[d]) / size)), 0), shape[d] - 1)
+    found = 0
+    ring = 0
+    while True:
+        lo0, hi0 = max(c[0] - ring, 0), min(c[0] + ring, shape[0] - 1)
+        lo1, hi1 = max(c[1] - ring, 0), min(c[1] + ring, shape[1] - 1)
+        lo2, hi2 = max(c[2] - ring, 0), min(c[2] + ring, shape[2] - 1)
+        for a in range(lo0, hi0 + 1):
+            for b in range(lo1, hi1 + 1):
+                shell = abs(a - c[0]) == ring or abs(b - c[1]) == ring
+                base = (a * shape[1] + b) * shape[2]
+                for z in range(lo2, hi2 + 1):
+                    if not shell and abs(z - c[2]) != ring:
+                        continue                 # inside: searched in an earlier ring
+                    for q in range(start[base + z], start[base + z + 1]):
+                        d0 = cell_points[q, 0] - points[i, 0]
+                        d1 = cell_points[q, 1] - points[i, 1]
+                        d2 = cell_points[q, 2] - points[i, 2]
+                        dist = d0 * d0 + d1 * d1 + d2 * d2
+                        if found == k and dist >= best_d[k - 1]:
+                            continue
+                        j = min(found, k - 1)        # insertion into the sorted k best
+                        while j > 0 and best_d[j - 1] > dist:
+                            best_d[j] = best_d[j - 1]
+                            best_j[j] = best_j[j - 1]
+                            j -= 1
+                        best_d[j] = dist
+                        best_j[j] = cell_index[q]
+                        if found < k:
+                            found += 1
+        # Distance from the point to the searched cube's outside (a face at the grid's edge
+        # has nothing beyond it): every unsearched point lies at least this far.
+        gap = np.inf
+        for d, lo, hi in ((0, lo0, hi0), (1, lo1, hi1), (2, lo2, hi2)):
+            if lo > 0:
+                gap = min(gap, points[i, d] - (origin[d] + lo * size))
+            if hi < shape[d] - 1:
+                gap = min(gap, origin[d] + (hi + 1) * size - points[i, d])
+        if gap == np.inf or (found == k and best_d[k - 1] <= gap * gap):
+            break
+        ring += 1
+    for j in range(k):
+        out[i, j] = best_j[j]
 
 
 def _bar(total: int, what: str):
@@ -329,15 +339,16 @@ def _eigenvector(m00, m01, m02, m11, m12, m22, out):   # pragma: no cover (compi
 
 
 def orient_normals(points: np.ndarray, normals: np.ndarray, index: np.ndarray, *, viewpoint=None,
-                   config: NormalConfig = NormalConfig()) -> np.ndarray:
+                   config: NormalConfig = NormalConfig(), centroid=None) -> np.ndarray:
     """Flip normals outward by the module's rule (prior from viewpoint or centroid, then consistency).
 
     points, normals : (n, 3) float; index : (n, k) int neighbours
     viewpoint : None, (3,) or (n, 3) float, m, object frame
+    centroid : (3,) the points' mean when the caller has it (of the points in input order)
     Returns (n, 3) unit normals.
     """
     if viewpoint is None:
-        ray = points - points.mean(axis=0)             # outward from the centroid
+        ray = points - (points.mean(axis=0) if centroid is None else centroid)   # outward from the centroid
     else:
         v = np.asarray(viewpoint, dtype=float)
         if v.shape not in ((3,), points.shape) or not np.isfinite(v).all():
@@ -376,9 +387,31 @@ def estimate_normals(points, *, k: int | None = None, viewpoint=None,
                               propagation_rounds=config.propagation_rounds)
     reuse_freed_memory()   # large clouds: big temporaries reuse the heap (cloud.py)
     p = _check_points(points, config.k)
-    index = neighbours(p, config.k, workers=workers, progress=progress)
-    normals, _ = pca_normals(p, index, workers=workers)
-    return OrientedCloud(p, orient_normals(p, normals, index, viewpoint=viewpoint, config=config))
+    centroid = p.mean(axis=0)
+    # Large clouds are processed in cell order: a point's neighbours then lie near it in memory
+    # (the gathers of the neighbour search, PCA and orientation hit the cache); the normals go
+    # back to the input order. The same neighbours, so the same normals.
+    perm = _cell_order(p) if len(p) >= _GRID_POINTS else None
+    q = p if perm is None else p[perm]
+    view = viewpoint
+    if perm is not None and viewpoint is not None and np.shape(viewpoint) == p.shape:
+        view = np.asarray(viewpoint, dtype=float)[perm]
+    index = neighbours(q, config.k, workers=workers, progress=progress)
+    normals, _ = pca_normals(q, index, workers=workers)
+    oriented = orient_normals(q, normals, index, viewpoint=view, config=config, centroid=centroid)
+    if perm is not None:
+        oriented[perm] = oriented.copy()
+    return OrientedCloud(p, oriented)
+
+
+def _cell_order(points: np.ndarray) -> np.ndarray:
+    """Indices of the points sorted by cells of ~64 points' volume (x, then y, then z)."""
+    origin = points.min(axis=0)
+    extent = points.max(axis=0) - origin + 1e-9
+    size = float(np.cbrt(np.prod(extent) / len(points))) * 4
+    shape = np.floor(extent / size).astype(np.int64) + 1
+    keys = np.minimum(np.floor((points - origin) / size).astype(np.int64), shape - 1)
+    return np.argsort((keys[:, 0] * shape[1] + keys[:, 1]) * shape[2] + keys[:, 2])
 
 
 # -- reading raw clouds -----------------------------------------------------------------------
