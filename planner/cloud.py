@@ -84,9 +84,7 @@ def sample_cloud(mesh: trimesh.Trimesh, config: SamplingConfig = SamplingConfig(
     normals = _sampled_face_normals(mesh, faces, crosses)
     if config.normal_noise_sigma > 0:
         offset = rng.normal(scale=config.normal_noise_sigma, size=normals.shape)
-        offset -= np.sum(offset * normals, axis=1, keepdims=True) * normals  # tangent part only
-        normals = normals + offset
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = _tangent_noise(np.ascontiguousarray(normals, dtype=float), offset)
     if config.position_noise_sigma > 0:
         points = points + rng.normal(scale=config.position_noise_sigma, size=points.shape)
     return OrientedCloud(np.asarray(points, dtype=float), normals)
@@ -141,16 +139,43 @@ def sample_surface(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator,
     order = np.argsort(pick)                     # sorted queries walk the table once: no cache misses
     face_index = np.empty(count, dtype=np.intp)
     face_index[order] = np.searchsorted(weight_cum, pick[order])
-    corners = mesh.faces[face_index]
-    origins = mesh.vertices[corners[:, 0]]
-    vectors = mesh.vertices[corners[:, 1:]] - origins[:, None, :]
-    # Two uniform lengths along the edges; a pair summing past 1 is folded back into the triangle
-    # (Weisstein, "Triangle Point Picking", MathWorld).
-    lengths = rng.random((count, 2, 1))
-    fold = lengths.sum(axis=1).reshape(-1) > 1.0
-    lengths[fold] -= 1.0
-    lengths = np.abs(lengths)
-    return (vectors * lengths).sum(axis=1) + origins, face_index
+    lengths = rng.random((count, 2))
+    points = _surface_points(np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+                             np.ascontiguousarray(mesh.faces, dtype=np.int64), face_index, lengths)
+    return points, face_index
+
+
+@njit(cache=True, nogil=True)
+def _surface_points(vertices, faces, face_index, lengths):   # pragma: no cover (compiled)
+    """Per sample: two uniform lengths along the face's edges from its first corner; a pair summing
+    past 1 is folded back into the triangle (Weisstein, "Triangle Point Picking", MathWorld).
+    trimesh's arithmetic, operation for operation: (e1 l1 + e2 l2) + v0."""
+    out = np.empty((face_index.shape[0], 3))
+    for i in range(face_index.shape[0]):
+        f = face_index[i]
+        l1, l2 = lengths[i, 0], lengths[i, 1]
+        if l1 + l2 > 1.0:
+            l1, l2 = abs(l1 - 1.0), abs(l2 - 1.0)
+        for d in range(3):
+            o = vertices[faces[f, 0], d]
+            out[i, d] = ((vertices[faces[f, 1], d] - o) * l1 + (vertices[faces[f, 2], d] - o) * l2) + o
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _tangent_noise(normals, offset):   # pragma: no cover (compiled)
+    """Unit normals tilted by the tangent part of `offset`, in numpy's order of operations:
+    n + (o - (o . n) n), divided by its norm."""
+    out = np.empty_like(normals)
+    for i in range(normals.shape[0]):
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        dot = (offset[i, 0] * n0 + offset[i, 1] * n1) + offset[i, 2] * n2
+        x0 = n0 + (offset[i, 0] - dot * n0)
+        x1 = n1 + (offset[i, 1] - dot * n1)
+        x2 = n2 + (offset[i, 2] - dot * n2)
+        length = np.sqrt((x0 * x0 + x1 * x1) + x2 * x2)
+        out[i, 0], out[i, 1], out[i, 2] = x0 / length, x1 / length, x2 / length
+    return out
 
 
 def load_points(path: str | Path) -> OrientedCloud:

@@ -294,3 +294,21 @@ def test_opposing_scan_finds_the_partners_all_pairs_find(name, preset, monkeypat
     np.testing.assert_array_equal(got.partner, want.partner)
     np.testing.assert_array_equal(got.depth, want.depth)
     assert got.keep.sum() > 100 and (got.partner[got.keep] >= 0).all()
+
+
+def test_sampled_noise_is_the_numpy_formula_bit_for_bit():
+    from opgrasp.planner.cloud import _sampled_face_normals, _face_crosses
+    mesh = load_builtin("cylinder").mesh
+    config = SamplingConfig(points_count=5000)
+    got = sample_cloud(mesh, config, seed=3)
+    rng = np.random.default_rng(3)
+    crosses, areas = _face_crosses(mesh)
+    points, faces = sample_surface(mesh, config.points_count, rng, areas)
+    normals = _sampled_face_normals(mesh, faces, crosses)
+    offset = rng.normal(scale=config.normal_noise_sigma, size=normals.shape)
+    offset -= np.sum(offset * normals, axis=1, keepdims=True) * normals
+    normals = normals + offset
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    points = points + rng.normal(scale=config.position_noise_sigma, size=points.shape)
+    np.testing.assert_array_equal(got.normals, normals)
+    np.testing.assert_array_equal(got.points, points)
