@@ -297,10 +297,11 @@ def test_opposing_scan_finds_the_partners_all_pairs_find(name, preset, monkeypat
 
 
 def test_sampled_noise_is_the_numpy_formula_bit_for_bit():
-    from opgrasp.planner.cloud import _sampled_face_normals, _face_crosses
+    from opgrasp.planner.cloud import OrientedCloud, _face_crosses, _sampled_face_normals
     mesh = load_builtin("cylinder").mesh
     config = SamplingConfig(points_count=5000)
     got = sample_cloud(mesh, config, seed=3)
+    mesh = load_builtin("cylinder").mesh          # fresh: the first call may leave normals in trimesh's cache
     rng = np.random.default_rng(3)
     crosses, areas = _face_crosses(mesh)
     points, faces = sample_surface(mesh, config.points_count, rng, areas)
@@ -310,5 +311,6 @@ def test_sampled_noise_is_the_numpy_formula_bit_for_bit():
     normals = normals + offset
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     points = points + rng.normal(scale=config.position_noise_sigma, size=points.shape)
-    np.testing.assert_array_equal(got.normals, normals)
-    np.testing.assert_array_equal(got.points, points)
+    want = OrientedCloud(points, normals)                 # which renormalises, as sample_cloud's does
+    np.testing.assert_array_equal(got.normals, want.normals)
+    np.testing.assert_array_equal(got.points, want.points)
