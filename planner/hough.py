@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.voxels import group_codes, key_range, stable_group_order
+from opgrasp.planner.voxels import group_codes, group_sums, key_range, stable_group_order
 
 PLANE, CYLINDER, OTHER = 0, 1, 2
 LABEL_NAMES = ("plane", "cylinder", "other")
@@ -440,8 +440,7 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
 
     # Per-bin normal sums by bincount: it adds in input order, as `normals[members[b]].sum(axis=0)`
     # does (members are in input order), so the sums are the same, in one pass over the points.
-    normal_sums = np.column_stack([np.bincount(inverse, weights=normals[:, i], minlength=len(uniq))
-                                   for i in range(3)])[strong]
+    normal_sums = group_sums(inverse, np.ascontiguousarray(normals, dtype=float), len(uniq))[strong]
     bin_normals = [np.take(normals, members[b], axis=0) for b in strong]
     bin_rho = [np.take(rho, members[b]) for b in strong]
     local = [_local_coords(bin_normals[s], bin_rho[s], config, normal_sums[s]) for s in range(len(strong))]

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from opgrasp.planner.config import PlannerConfig
 
@@ -79,11 +80,49 @@ def key_range(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _voxel_codes(points, origin, size):
-    """(n, 3) integer voxel keys, their (n,) codes from 0, and the lowest key and span of the codes."""
-    keys = np.floor((points - origin) / size + 0.5).astype(np.int64)
-    low, span = key_range(keys)
-    code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (keys[:, 2] - low[2])
+    """(n,) codes from 0 of the points' integer voxel keys floor((p - origin) / size + 0.5), and
+    the lowest key and span of the codes (one compiled pass per step, no (n, 3) temporaries)."""
+    return _codes_kernel(np.ascontiguousarray(points, dtype=float), np.asarray(origin, dtype=float), float(size))
+
+
+@njit(cache=True, nogil=True)
+def _codes_kernel(points, origin, size):   # pragma: no cover (compiled)
+    n = points.shape[0]
+    keys = np.empty((n, 3), np.int64)
+    low = np.full(3, np.iinfo(np.int64).max)
+    high = np.full(3, np.iinfo(np.int64).min)
+    for i in range(n):
+        for d in range(3):
+            key = int(np.floor((points[i, d] - origin[d]) / size + 0.5))
+            keys[i, d] = key
+            low[d] = min(low[d], key)
+            high[d] = max(high[d], key)
+    span = high - low + 1
+    code = np.empty(n, np.int64)
+    for i in range(n):
+        code[i] = ((keys[i, 0] - low[0]) * span[1] + (keys[i, 1] - low[1])) * span[2] + (keys[i, 2] - low[2])
     return code, low, span
+
+
+@njit(cache=True, nogil=True)
+def group_sums(inverse, values, groups):   # pragma: no cover (compiled)
+    """(groups, m) sums of the (n, m) values per group, added in input order: column by column
+    what `np.bincount(inverse, weights=values[:, j], minlength=groups)` gives, in one pass."""
+    out = np.zeros((groups, values.shape[1]))
+    for i in range(inverse.shape[0]):
+        for j in range(values.shape[1]):
+            out[inverse[i], j] += values[i, j]
+    return out
+
+
+def _typical_count(counts: np.ndarray) -> float:
+    """`np.median(np.take(counts, inverse))`, the count of the voxel a typical point lies in, from
+    the voxel counts alone: each voxel's count repeated count times, sorted."""
+    c = np.sort(counts)
+    cum = np.cumsum(c)                          # points in voxels up to each, sorted by count
+    n = int(cum[-1])
+    pick = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")   # sorted positions of the middle pair
+    return float((c[pick[0]] + c[pick[1]]) / 2.0)
 
 
 def _decode(code, low, span) -> np.ndarray:
@@ -135,13 +174,13 @@ def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: Pla
     if config.voxel_split_faces:
         # Only voxels the coherence filter would drop are split: the paper's voxels stay as they are.
         _, inv0, counts0 = group_codes(code)
-        nsum0 = np.column_stack([np.bincount(inv0, weights=normals[:, i]) for i in range(3)])
+        nsum0 = group_sums(inv0, np.ascontiguousarray(normals, dtype=float), len(counts0))
         mixed = np.linalg.norm(nsum0, axis=1) / counts0 < config.voxel_min_coherence
         code = code * n_sub + np.where(np.take(mixed, inv0), face_groups(normals), 0)
     uniq, inverse, counts = group_codes(code)
     v = len(counts)
-    sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=v) for i in range(3)])
-    nsum = np.column_stack([np.bincount(inverse, weights=normals[:, i], minlength=v) for i in range(3)])
+    sums = group_sums(inverse, np.ascontiguousarray(points, dtype=float), v)
+    nsum = group_sums(inverse, np.ascontiguousarray(normals, dtype=float), v)
     length = np.linalg.norm(nsum, axis=1)
     coherence = length / counts
     vlabels = _majority(inverse, labels, v, 3)
@@ -150,7 +189,7 @@ def voxelize(points, normals, labels, cluster, cluster_axes, origin, config: Pla
     axes = np.where((vcluster >= 0)[:, None], cluster_axes[np.maximum(vcluster, 0)] if n_clusters else 0.0, 0.0)
     # Sparse voxels off a face (noise tails in dense clouds) would put a pad plane beside the surface.
     # The count of the voxel a typical point lies in (not the median voxel, which the tails outnumber).
-    typical = float(np.median(np.take(counts, inverse)))
+    typical = _typical_count(counts)
     min_count = max(config.voxel_min_points, config.voxel_min_count_frac * typical)
     keep = (counts >= min_count) & (coherence >= config.voxel_min_coherence)
     means = sums / counts[:, None]

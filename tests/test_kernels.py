@@ -314,3 +314,21 @@ def test_sampled_noise_is_the_numpy_formula_bit_for_bit():
     want = OrientedCloud(points, normals)                 # which renormalises, as sample_cloud's does
     np.testing.assert_array_equal(got.normals, want.normals)
     np.testing.assert_array_equal(got.points, want.points)
+
+
+def test_voxel_kernels_are_the_numpy_definitions():
+    from opgrasp.planner.voxels import _typical_count, _voxel_codes, group_codes, group_sums, key_range
+    rng = np.random.default_rng(9)
+    pts = rng.normal(scale=0.05, size=(20000, 3))
+    origin = pts.mean(axis=0)
+    code, low, span = _voxel_codes(pts, origin, 0.01)
+    keys = np.floor((pts - origin) / 0.01 + 0.5).astype(np.int64)
+    want_low, want_span = key_range(keys)
+    np.testing.assert_array_equal(low, want_low)
+    np.testing.assert_array_equal(span, want_span)
+    np.testing.assert_array_equal(code, ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2]
+                                  + (keys[:, 2] - low[2]))
+    _, inverse, counts = group_codes(code)
+    sums = group_sums(inverse, pts, len(counts))
+    np.testing.assert_array_equal(sums, np.column_stack([np.bincount(inverse, weights=pts[:, i]) for i in range(3)]))
+    assert _typical_count(counts) == np.median(np.take(counts, inverse)) and counts.max() > 1
