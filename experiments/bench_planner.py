@@ -2,13 +2,18 @@
 against the previous implementation in the same run.
 
     python -m opgrasp.experiments.bench_planner [-o experiments/results/bench_planner.json] [--repeat 15]
+                                                [--baseline REV]
 
-One core (numpy/BLAS threads pinned to 1). The current tree and the baseline revision
-(`experiments/legacy.py`, `git archive` of the commit before the speed work) run the same worker
-in fresh interpreters, alternating rounds so both see the same load; min and median over all
-runs, and the load average before and after. The worker also checks that both give the same
+One core (numpy/BLAS threads pinned to 1). The current tree (the committed HEAD) and the baseline
+revision (`experiments/legacy.py`; default `legacy.PREVIOUS`, main before this round of issue 12)
+run the same worker in fresh interpreters, alternating rounds so both see the same load; min and
+median over all runs of wall and process CPU time, and the load average before and after. Cases:
+`plan_cloud` on the box's 8,400 points with the paper preset, the paper's search alone and the
+everyday default; `opgrasp.plan("box")` end to end (object, sampling, planning) with both
+presets; 10k / 100k / 1M points (paper preset). The worker checks that both sides give the same
 candidates (counts and poses). First-call cost: a fresh interpreter's first plan, with the numba
-cache empty (compilation) and filled (loading).
+cache empty (compilation) and filled (loading). `goals_met` compares the current minima with
+issue 12's targets; under load use the CPU minima.
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ import time
 from pathlib import Path
 
 GOALS = {"box_end_to_end_s": 0.020, "one_million_points_s": 0.5}
+CASES = ("box_8400", "box_8400_paper_search", "box_8400_everyday_default")
 COUNTS = ("points", "voxels_occupied", "voxels", "voxels_pruned", "candidates", "rejected")
 
 
@@ -60,19 +66,32 @@ def worker(args: dict) -> dict:
     for key, config in configs:
         runs = []
         for _ in range(args["repeat"]):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             r = plan_cloud(cloud, config=config, center_of_mass=box.center_of_mass)
-            runs.append({"wall_s": time.perf_counter() - t, **r.stats["seconds"]})
+            runs.append({"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c, **r.stats["seconds"]})
         out[key] = {"runs": runs, "counts": {k: r.stats[k] for k in COUNTS}, "digest": _digest(r)}
+    import opgrasp
+    out["plan_box_api"] = {}
+    for key, config in (("paper", paper()), ("everyday_default", PlannerConfig())):
+        opgrasp.plan("box", config=config)
+        wall, cpu = [], []
+        for _ in range(args["repeat"]):
+            t, c = time.perf_counter(), time.process_time()
+            job = opgrasp.plan("box", config=config)
+            wall.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+        out["plan_box_api"][key] = {"wall_s": wall, "cpu_s": cpu, "candidates": job.stats["candidates"],
+                                    "digest": _digest(job.result)}
     out["end_to_end"] = []
     for n in args["sizes"]:
         c = sample_cloud(box.mesh, SamplingConfig(points_count=n), seed=0)
-        times = []
+        times, cpu = [], []
         for _ in range(args["repeat"] if n <= 100_000 else args["repeat_large"]):
-            t = time.perf_counter()
+            t, cp = time.perf_counter(), time.process_time()
             r = plan_cloud(c, config=paper(), center_of_mass=box.center_of_mass)
             times.append(time.perf_counter() - t)
-        out["end_to_end"].append({"points": n, "times_s": times, "candidates": r.stats["candidates"],
+            cpu.append(time.process_time() - cp)
+        out["end_to_end"].append({"points": n, "times_s": times, "cpu_s": cpu, "candidates": r.stats["candidates"],
                                   "stages": r.stats["seconds"], "digest": _digest(r)})
     del first
     return out
@@ -83,14 +102,22 @@ def _merge(rounds: list[dict]) -> dict:
     from opgrasp.experiments.legacy import summary
     out = {"opgrasp_file": rounds[0]["opgrasp_file"],
            "first_plan_in_worker": summary([r["first_plan_s"] for r in rounds])}
-    for key in ("box_8400", "box_8400_paper_search"):
+    for key in CASES:
+        if key not in rounds[0]:
+            continue
         runs = [run for r in rounds for run in r[key]["runs"]]
-        stages = {s: summary([run[s] for run in runs])["median_s"] for s in runs[0] if s != "wall_s"}
+        names = [s for s in runs[0] if s not in ("wall_s", "cpu_s")]
         out[key] = {"total": summary([run["total"] for run in runs]), "wall": summary([run["wall_s"] for run in runs]),
-                    "stage_median_s": stages,
-                    "stage_min_s": {s: min(run[s] for run in runs) for s in runs[0] if s != "wall_s"},
+                    "cpu": summary([run["cpu_s"] for run in runs]),
+                    "stage_median_s": {s: summary([run[s] for run in runs])["median_s"] for s in names},
+                    "stage_min_s": {s: min(run[s] for run in runs) for s in names},
                     "counts": rounds[0][key]["counts"], "digest": rounds[0][key]["digest"]}
+    out["plan_box_api"] = {key: {"wall": summary([t for r in rounds for t in r["plan_box_api"][key]["wall_s"]]),
+                                 "cpu": summary([t for r in rounds for t in r["plan_box_api"][key]["cpu_s"]]),
+                                 "candidates": row["candidates"], "digest": row["digest"]}
+                           for key, row in rounds[0].get("plan_box_api", {}).items()}
     out["end_to_end"] = [{"points": row["points"], **summary([t for r in rounds for t in r["end_to_end"][i]["times_s"]]),
+                          "cpu": summary([t for r in rounds for t in r["end_to_end"][i].get("cpu_s", [])] or [float("nan")]),
                           "candidates": row["candidates"], "digest": row["digest"], "stages": row["stages"]}
                          for i, row in enumerate(rounds[0]["end_to_end"])]
     return out
@@ -108,9 +135,9 @@ def first_call(package: Path) -> dict:
 
 
 def bench(repeat: int = 15, rounds: int = 3, sizes=(10_000, 100_000, 1_000_000), baseline: str | None = None) -> dict:
-    from opgrasp.experiments.legacy import BASELINE, current_package, git_revision, legacy_package, run_worker
+    from opgrasp.experiments.legacy import PREVIOUS, current_package, git_revision, legacy_package, run_worker
     from opgrasp.machine import machine_info
-    baseline = baseline or BASELINE
+    baseline = baseline or PREVIOUS
     sides = {"current": current_package(), "baseline": legacy_package(baseline)}
     args = {"repeat": max(1, repeat // rounds), "repeat_large": 1, "sizes": list(sizes)}
     load = [os.getloadavg()]
@@ -125,14 +152,27 @@ def bench(repeat: int = 15, rounds: int = 3, sizes=(10_000, 100_000, 1_000_000),
                    "baseline revision, run by the same worker; min and median over every run of every round",
            **{side: _merge(r) for side, r in pooled.items()}}
     out["first_call_current"] = first_call(sides["current"])
-    out["same_results"] = {key: out["current"][key]["digest"] == out["baseline"][key]["digest"]
-                           for key in ("box_8400", "box_8400_paper_search")}
+    both = [key for key in CASES if key in out["current"] and key in out["baseline"]]
+    apis = [key for key in out["current"]["plan_box_api"] if key in out["baseline"]["plan_box_api"]]
+    out["same_results"] = {key: out["current"][key]["digest"] == out["baseline"][key]["digest"] for key in both}
+    out["same_results"].update({f"plan_box_{key}": out["current"]["plan_box_api"][key]["digest"]
+                                == out["baseline"]["plan_box_api"][key]["digest"] for key in apis})
     out["same_results"].update({f"points_{a['points']}": a["digest"] == b["digest"]
                                 for a, b in zip(out["current"]["end_to_end"], out["baseline"]["end_to_end"])})
-    out["speedup_min"] = {"box_8400": out["baseline"]["box_8400"]["total"]["min_s"] / out["current"]["box_8400"]["total"]["min_s"],
-                          "box_8400_paper_search": out["baseline"]["box_8400_paper_search"]["total"]["min_s"]
-                          / out["current"]["box_8400_paper_search"]["total"]["min_s"]}
+    ratio = (lambda a, b: b["min_s"] / a["min_s"])
+    out["speedup_min"] = {key: ratio(out["current"][key]["total"], out["baseline"][key]["total"]) for key in both}
+    out["speedup_min_cpu"] = {key: ratio(out["current"][key]["cpu"], out["baseline"][key]["cpu"]) for key in both}
+    out["speedup_min_cpu"].update({f"plan_box_{key}": ratio(out["current"]["plan_box_api"][key]["cpu"],
+                                                            out["baseline"]["plan_box_api"][key]["cpu"]) for key in apis})
+    out["speedup_min_cpu"].update({f"points_{a['points']}": ratio(a["cpu"], b["cpu"])
+                                   for a, b in zip(out["current"]["end_to_end"], out["baseline"]["end_to_end"])})
     out["goals"] = GOALS
+    cur, million = out["current"], [r for r in out["current"]["end_to_end"] if r["points"] == 1_000_000]
+    out["goals_met"] = {
+        **{f"plan_box_{key}_wall": row["wall"]["min_s"] <= GOALS["box_end_to_end_s"] for key, row in cur["plan_box_api"].items()},
+        **{f"plan_box_{key}_cpu": row["cpu"]["min_s"] <= GOALS["box_end_to_end_s"] for key, row in cur["plan_box_api"].items()},
+        **({"one_million_points_wall": million[0]["min_s"] <= GOALS["one_million_points_s"],
+            "one_million_points_cpu": million[0]["cpu"]["min_s"] <= GOALS["one_million_points_s"]} if million else {})}
     out["loadavg_1_5_15"] = [list(x) for x in load]
     out["machine"] = machine_info()
     return out
@@ -147,18 +187,27 @@ def main(argv=None):
     parser.add_argument("-o", "--output", default="experiments/results/bench_planner.json")
     parser.add_argument("--repeat", type=int, default=15, help="runs per case and side, over all rounds")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--baseline", default=None, help="git revision to compare with (default: legacy.BASELINE)")
+    parser.add_argument("--baseline", default=None, help="git revision to compare with (default: legacy.PREVIOUS)")
+    parser.add_argument("--sizes", type=int, nargs="*", default=[10_000, 100_000, 1_000_000])
     args = parser.parse_args(argv)
-    result = bench(args.repeat, args.rounds, baseline=args.baseline)
+    result = bench(args.repeat, args.rounds, tuple(args.sizes), baseline=args.baseline)
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=1) + "\n")
     for side in ("current", "baseline"):
-        for key in ("box_8400", "box_8400_paper_search"):
-            t = result[side][key]["total"]
-            print(f"{side:8s} {key:22s} min {t['min_s'] * 1000:7.1f} ms  median {t['median_s'] * 1000:7.1f} ms  "
+        for key in CASES:
+            if key not in result[side]:
+                continue
+            t, c = result[side][key]["total"], result[side][key]["cpu"]
+            print(f"{side:8s} {key:26s} min {t['min_s'] * 1000:7.1f} ms (cpu {c['min_s'] * 1000:6.1f})  median {t['median_s'] * 1000:7.1f} ms  "
                   + ", ".join(f"{k} {v * 1000:.1f}" for k, v in result[side][key]["stage_median_s"].items()))
+        for key, row in result[side]["plan_box_api"].items():
+            print(f"{side:8s} plan('box') {key:16s} min {row['wall']['min_s'] * 1000:7.1f} ms (cpu {row['cpu']['min_s'] * 1000:6.1f})"
+                  f"  median {row['wall']['median_s'] * 1000:7.1f} ms")
         for row in result[side]["end_to_end"]:
-            print(f"{side:8s} {row['points']:>9d} points: min {row['min_s'] * 1000:8.1f} ms  median {row['median_s'] * 1000:8.1f} ms")
+            print(f"{side:8s} {row['points']:>9d} points: min {row['min_s'] * 1000:8.1f} ms (cpu {row['cpu']['min_s'] * 1000:8.1f})"
+                  f"  median {row['median_s'] * 1000:8.1f} ms")
+    print("speed-up (cpu min):", {k: round(v, 2) for k, v in result["speedup_min_cpu"].items()})
+    print("goals met:", result["goals_met"])
     print("first call (current):", result["first_call_current"])
     print("same results:", result["same_results"], " load:", result["loadavg_1_5_15"])
     print(f"wrote {args.output}")

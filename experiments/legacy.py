@@ -21,6 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 # The last commit before issue 12's planner and input work (the branch point of `speed`).
 BASELINE = "2c5a759"
+# main before issue 12's second round (the branch point of `speed2`): the previous implementation.
+PREVIOUS = "558dbde"
 _LAYOUT = {"opgrasp": "opgrasp", "planner": "opgrasp/planner", "sim": "opgrasp/sim",
            "experiments": "opgrasp/experiments", "assets": "opgrasp/assets"}
 
