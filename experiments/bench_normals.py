@@ -5,8 +5,9 @@
 Speed (`--part speed`): a raw cloud of 1M points (the box's surface, 0.5 mm position noise) to
 oriented normals, on every core and on one; and sampling 8,400 and 1M oriented points from a
 ~2M-face mesh (a fresh mesh per run: trimesh caches face areas). The current tree and the baseline
-revision (`experiments/legacy.py`) run the same worker in fresh interpreters, alternating rounds;
-min and median over the runs, with the load average. The JSON keeps the other part's rows.
+revision (`experiments/legacy.py`, default `legacy.PREVIOUS`: `--baseline REV`) run the same worker
+in fresh interpreters, alternating rounds; min and median of wall and process CPU time over the
+runs, with the load average; `same_normals` compares the two sides' normals. The JSON keeps the other part's rows.
 
 Accuracy:
 For the builtin box, cylinder and sphere, sampled at the paper's point counts without and with
@@ -148,14 +149,17 @@ def speed_worker(args: dict) -> dict:
     if "workers" in inspect.signature(estimate_normals).parameters:     # the baseline has neither
         kinds = {"all_cores": {"progress": False}, "one_core": {"workers": 1, "progress": False}}
     for kind, kw in kinds.items():
-        times = []
+        times, cpu = [], []
         for _ in range(args["repeat"]):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             est = estimate_normals(raw.points, **kw)
             times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
         cos = np.einsum("ij,ij->i", est.normals, raw.normals)
-        out[f"normals_{kind}"] = {"times_s": times, "median_error_deg": float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1))))),
-                                  "inward_share": float(np.mean(cos < 0))}
+        out[f"normals_{kind}"] = {"times_s": times, "cpu_s": cpu,
+                                  "median_error_deg": float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1))))),
+                                  "inward_share": float(np.mean(cos < 0)),
+                                  "digest": float(np.abs(est.normals).sum())}
     mesh = _big_mesh()
     out["mesh_faces"] = len(mesh.faces)
     for count in args["samples"]:
@@ -200,10 +204,12 @@ def open3d_speed(points: int = 1_000_000, repeat: int = 2, k: int = 16) -> dict:
     return out
 
 
-def speed(repeat: int = 3, rounds: int = 2, points: int = 1_000_000, samples=(8400, 1_000_000)) -> dict:
-    from opgrasp.experiments.legacy import (BASELINE, current_package, git_revision, legacy_package, run_worker,
+def speed(repeat: int = 3, rounds: int = 2, points: int = 1_000_000, samples=(8400, 1_000_000),
+          baseline: str | None = None) -> dict:
+    from opgrasp.experiments.legacy import (PREVIOUS, current_package, git_revision, legacy_package, run_worker,
                                             summary)
-    sides = {"current": current_package(), "baseline": legacy_package(BASELINE)}
+    baseline = baseline or PREVIOUS
+    sides = {"current": current_package(), "baseline": legacy_package(baseline)}
     args = {"repeat": max(1, repeat // rounds), "points": points, "samples": list(samples)}
     load = [os.getloadavg()]
     pooled = {side: [] for side in sides}
@@ -211,18 +217,23 @@ def speed(repeat: int = 3, rounds: int = 2, points: int = 1_000_000, samples=(84
         for side, package in sides.items():
             pooled[side].append(run_worker(Path(__file__), args, package))
         load.append(os.getloadavg())
-    out = {"revisions": {"current": git_revision("HEAD"), "baseline": git_revision(BASELINE)},
+    out = {"revisions": {"current": git_revision("HEAD"), "baseline": git_revision(baseline)},
            "raw_points": points, "cpu_count": os.cpu_count(), "loadavg_1_5_15": [list(x) for x in load]}
     for side, rounds_ in pooled.items():
         row = {"opgrasp_file": rounds_[0]["opgrasp_file"], "mesh_faces": rounds_[0]["mesh_faces"]}
         for key in rounds_[0]:
             if key.startswith(("normals_", "sample_")):
                 row[key] = {**summary([t for r in rounds_ for t in r[key]["times_s"]]),
-                            **{k: v for k, v in rounds_[0][key].items() if k != "times_s"}}
+                            **({"cpu": summary([t for r in rounds_ for t in r[key]["cpu_s"]])} if "cpu_s" in rounds_[0][key] else {}),
+                            **{k: v for k, v in rounds_[0][key].items() if k not in ("times_s", "cpu_s")}}
         out[side] = row
     out["same_samples"] = {k: out["current"][k]["digest"] == out["baseline"][k]["digest"]
                            for k in out["current"] if k.startswith("sample_")}
+    out["same_normals"] = {k: out["current"][k].get("digest") == out["baseline"][k].get("digest")
+                           for k in out["current"] if k.startswith("normals_") and k in out["baseline"]}
     out["goals"] = {"normals_1M_s": 2.0, "sample_2M_faces_s": 2.0}
+    out["goals_met"] = {"normals_1M_all_cores": out["current"]["normals_all_cores"]["min_s"] <= 2.0,
+                        **{f"sample_{c}": out["current"][f"sample_{c}"]["min_s"] <= 2.0 for c in samples}}
     return out
 
 
@@ -238,6 +249,7 @@ def main(argv=None) -> int:
     ap.add_argument("--part", choices=("accuracy", "speed", "all"), default="all")
     ap.add_argument("--repeat", type=int, default=4, help="speed: runs per case and side, over all rounds")
     ap.add_argument("--open3d", action="store_true", help="only the open3d comparison (needs open3d importable)")
+    ap.add_argument("--baseline", default=None, help="speed: git revision to compare with (default: legacy.PREVIOUS)")
     args = ap.parse_args(argv)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     result = json.loads(args.output.read_text()) if args.output.is_file() else {}
@@ -249,7 +261,7 @@ def main(argv=None) -> int:
     if args.part in ("accuracy", "all"):
         result.update(bench(args.seed))
     if args.part in ("speed", "all"):
-        result["speed"] = speed(args.repeat)
+        result["speed"] = speed(args.repeat, baseline=args.baseline)
         result["machine"] = machine_info()
     write_json_atomic(args.output, result)
     if args.part in ("accuracy", "all"):
@@ -259,7 +271,8 @@ def main(argv=None) -> int:
         for side in ("current", "baseline"):
             print(side, ", ".join(f"{k}: min {v['min_s']:.3f} s median {v['median_s']:.3f} s"
                                   for k, v in sp[side].items() if isinstance(v, dict)))
-        print("load", sp["loadavg_1_5_15"], "same samples", sp["same_samples"])
+        print("load", sp["loadavg_1_5_15"], "same samples", sp["same_samples"], "same normals", sp.get("same_normals"),
+              "goals met", sp.get("goals_met"))
     return 0
 
 

@@ -3,7 +3,10 @@
 Per object (planned with seed 0; its K best candidates under the N perturbations of seed 0):
 - `step`: the previous implementation, `trial.run_trial` per trial on one compiled scene;
 - `rollout_1`, `rollout_2`: sim/rollout.py with 1 and 2 threads, wall time from the call
-  (scene build, model copies and thread pool start included);
+  (scene build, model copies and thread pool start included), run back to back in the same
+  round, in alternating order (1, 2 then 2, 1), so both see the same load; issue 12's goals
+  (`goals`, `goals_met`): 2 threads >= 1.8x one thread counting start-up, and K x N trials in
+  <= 1.5 s per object on 2 threads (medians over rounds);
 - `limit`: the same trials with one `mj_step(nstep=...)` call per phase and no sampling (the
   engine's own speed), measured right before and after the engines in each round, in the same
   process, so that `fraction_of_limit` cancels most of the machine's load; the medians over
@@ -33,9 +36,12 @@ import numpy as np
 from opgrasp.machine import machine_info
 
 
+GOALS = {"speedup_2_threads_incl_startup": 1.8, "seconds_per_object_2_threads": 1.5}
+
+
 def _load(ref: str):
-    from opgrasp.planner.objects import load_object
-    return load_object(ref if ":" in ref or ref.endswith(".stl") else f"builtin:{ref}")
+    from opgrasp.planner.objects import resolve_object
+    return resolve_object(ref)
 
 
 def _trials(ref: str, k: int, n: int):
@@ -106,7 +112,9 @@ def bench_object(ref: str, k: int, n: int, rounds: int) -> dict:
     outcomes, runs = {}, []
     for _ in range(rounds):
         run = {"limit_before": _limit(ref, k, n)}
-        for name in ("step", "rollout_1", "rollout_2"):
+        pair = ("rollout_1", "rollout_2") if len(runs) % 2 == 0 else ("rollout_2", "rollout_1")
+        run["order"] = ["step", *pair]
+        for name in run["order"]:
             outcomes[name], run[name] = _engine(name, obj, gripper, poses, mu, mass)
         run["limit_after"] = _limit(ref, k, n)
         limit = 0.5 * (run["limit_before"]["trials_per_second"] + run["limit_after"]["trials_per_second"])
@@ -143,7 +151,9 @@ def bench_object(ref: str, k: int, n: int, rounds: int) -> dict:
                                        "one_process_trials_per_second": single["trials_per_second"],
                                        "ratio": limit2 / single["trials_per_second"], "runs": pair + [single]},
             "median_seconds_per_object": {"step_1core": secs("step"), "rollout_1core": secs("rollout_1"),
-                                          "rollout_2threads": secs("rollout_2")}}
+                                          "rollout_2threads": secs("rollout_2")},
+            "goals_met": {"speedup_2_threads_incl_startup": med("speedup_2_threads_incl_startup") >= GOALS["speedup_2_threads_incl_startup"],
+                          "seconds_per_object_2_threads": secs("rollout_2") <= GOALS["seconds_per_object_2_threads"]}}
 
 
 def agreement(refs: list[str], k: int, n: int) -> dict:
@@ -216,7 +226,7 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     out = {"machine": machine_info(), "cores_available": len(os.sched_getaffinity(0)),
            "note": "shared machine (8 engineers on 2 cores): every number is under load; compare within a row",
-           "protocol": "table", "k": args.k, "n": args.n, "objects": {}}
+           "protocol": "table", "k": args.k, "n": args.n, "goals": GOALS, "load_before": os.getloadavg(), "objects": {}}
     for ref in args.objects.split(","):
         if not args.warp_only:
             out["objects"][ref] = bench_object(ref, args.k, args.n, args.rounds)
@@ -233,9 +243,15 @@ def main(argv=None) -> dict:
         agree["trials"] = sum(v["trials"] for v in agree["objects"].values())
         apath = Path(args.out).with_name(Path(args.out).stem + "_agreement.json")
         apath.write_text(json.dumps(agree, indent=1) + "\n")
+    out["load_after"] = os.getloadavg()
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
+    for ref, row in out["objects"].items():
+        print(f"{ref}: 1 thread {row['median_seconds_per_object']['rollout_1core']:.2f} s, 2 threads "
+              f"{row['median_seconds_per_object']['rollout_2threads']:.2f} s (x{row['median_speedup_2_threads_incl_startup']:.2f}"
+              f" counting start-up; the machine gave x{row['hardware_2proc_scaling']['ratio']:.2f} to two processes); "
+              f"goals met {row['goals_met']}")
     return out
 
 
