@@ -55,19 +55,49 @@ class PointGrid:
 _MAX_GRID_CELLS = 1 << 22   # 4M cells (32 MB of starts): a larger bounding box gets coarser cells
 
 
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest corner of (n, 3) points, column by column: numpy's `min(axis=0)` over
+    rows of three is ~10x slower."""
+    return (np.array([points[:, i].min() for i in range(points.shape[1])]),
+            np.array([points[:, i].max() for i in range(points.shape[1])]))
+
+
 def point_grid(points, normals, size: float) -> PointGrid:
     """Bucket points into cells of at least `size` m (coarser if the box would need too many)."""
     points, normals = np.asarray(points, dtype=float), np.asarray(normals, dtype=float)
-    origin = points.min(axis=0) if len(points) else np.zeros(3)
-    extent = (points.max(axis=0) - origin) if len(points) else np.zeros(3)
+    origin, high = bounds(points) if len(points) else (np.zeros(3), np.zeros(3))
+    extent = high - origin
     size = max(float(size), float(np.cbrt(np.prod(extent + size) / _MAX_GRID_CELLS)))
     shape = np.floor(extent / size).astype(np.int64) + 1
-    keys = np.minimum(np.floor((points - origin) / size).astype(np.int64), shape - 1)
-    code = (keys[:, 0] * shape[1] + keys[:, 1]) * shape[2] + keys[:, 2]
-    order = np.argsort(code, kind="stable")
-    start = np.concatenate([[0], np.cumsum(np.bincount(code, minlength=int(np.prod(shape))))])
-    return PointGrid(np.ascontiguousarray(points[order]), np.ascontiguousarray(normals[order]), origin, size,
-                     shape, start.astype(np.int64))
+    sorted_points, sorted_normals, start = _bucket(np.ascontiguousarray(points), np.ascontiguousarray(normals),
+                                                   origin, size, shape)
+    return PointGrid(sorted_points, sorted_normals, origin, size, shape, start)
+
+
+@njit(cache=True, nogil=True)
+def _bucket(points, normals, origin, size, shape):   # pragma: no cover (compiled)
+    """Counting sort of the points by cell (x, then y, then z; input order within a cell, as a
+    stable argsort of the cell codes): sorted points, normals and the cells' starts."""
+    n = points.shape[0]
+    code = np.empty(n, np.int64)
+    start = np.zeros(shape[0] * shape[1] * shape[2] + 1, np.int64)
+    for i in range(n):
+        k0 = min(int(np.floor((points[i, 0] - origin[0]) / size)), shape[0] - 1)
+        k1 = min(int(np.floor((points[i, 1] - origin[1]) / size)), shape[1] - 1)
+        k2 = min(int(np.floor((points[i, 2] - origin[2]) / size)), shape[2] - 1)
+        code[i] = (k0 * shape[1] + k1) * shape[2] + k2
+        start[code[i] + 1] += 1
+    for c in range(1, start.shape[0]):
+        start[c] += start[c - 1]
+    fill = start[:-1].copy()
+    out_p = np.empty_like(points)
+    out_n = np.empty_like(normals)
+    for i in range(n):
+        j = fill[code[i]]
+        fill[code[i]] += 1
+        out_p[j] = points[i]
+        out_n[j] = normals[i]
+    return out_p, out_n, start
 
 
 def contact_grid(points, normals, gripper: Gripper, config: PlannerConfig) -> PointGrid:

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.voxels import group_codes, group_sums, key_range, stable_group_order
+from opgrasp.planner.voxels import group_codes, group_sums, key_range, row_sum, stable_group_order
 
 PLANE, CYLINDER, OTHER = 0, 1, 2
 LABEL_NAMES = ("plane", "cylinder", "other")
@@ -312,7 +312,7 @@ def _local_coords(normals, rho, config: PlannerConfig, normal_sum=None) -> tuple
     normal_sum : (3,) `normals.sum(axis=0)` when the caller has it already.
     """
     frame = _perpendicular_frame(normals)
-    mean = normals.sum(axis=0) if normal_sum is None else normal_sum
+    mean = row_sum(normals) if normal_sum is None else normal_sum
     # Rotate about the pole so the mean normal sits at phi = 0 (keeps a cluster away from the wrap).
     phi0 = float(np.arctan2(mean @ frame[1], mean @ frame[0]))
     coords = _coords_kernel(np.ascontiguousarray(normals, dtype=float), np.ascontiguousarray(rho, dtype=float),
@@ -420,7 +420,7 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     """Label every oriented point plane / cylinder / other (paper section 4, steps 1-2)."""
     rng = np.random.default_rng(config.seed)
     n = len(points)
-    centroid = points.mean(axis=0)
+    centroid = row_sum(points) / n                 # points.mean(axis=0), value for value
     frame = _perpendicular_frame(normals)
     rho, keys, n_theta, n_phi = _bin_index(points, normals, centroid, frame, config)
 

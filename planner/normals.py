@@ -42,6 +42,8 @@ from scipy.spatial import cKDTree
 
 from opgrasp.errors import OpgraspError
 from opgrasp.planner.cloud import OrientedCloud, reuse_freed_memory
+from opgrasp.planner.contact import bounds
+from opgrasp.planner.voxels import row_sum
 from opgrasp.planner.objects import MAX_EXTENT_M
 
 _CHUNK = 65536  # points per batch of the reference PCA: bounds memory at ~ _CHUNK * k * 3 floats
@@ -120,8 +122,8 @@ def grid_neighbours(points: np.ndarray, k: int, workers: int = -1, progress: boo
     rng = np.random.default_rng(0)                # sizing only: the result does not depend on it
     sub = points[rng.choice(n, min(n, _GRID_SAMPLE), replace=False)]
     reach = float(np.median(cKDTree(sub).query(sub, k=min(k, len(sub)))[0][:, -1]))
-    origin = points.min(axis=0)
-    extent = points.max(axis=0) - origin
+    origin, high = bounds(points)
+    extent = high - origin
     # 1.5 x the predicted k-th distance: one ring of cells then holds the k nearest for most points
     size = max(1.5 * reach * np.sqrt(len(sub) / n), float(np.cbrt(np.prod(extent + 1e-9) / (4.0 * n))), 1e-9)
     shape = np.floor(extent / size).astype(np.int64) + 1
@@ -387,7 +389,7 @@ def estimate_normals(points, *, k: int | None = None, viewpoint=None,
                               propagation_rounds=config.propagation_rounds)
     reuse_freed_memory()   # large clouds: big temporaries reuse the heap (cloud.py)
     p = _check_points(points, config.k)
-    centroid = p.mean(axis=0)
+    centroid = row_sum(p) / len(p)                  # p.mean(axis=0), value for value
     # Large clouds are processed in cell order: a point's neighbours then lie near it in memory
     # (the gathers of the neighbour search, PCA and orientation hit the cache); the normals go
     # back to the input order. The same neighbours, so the same normals.
@@ -406,8 +408,8 @@ def estimate_normals(points, *, k: int | None = None, viewpoint=None,
 
 def _cell_order(points: np.ndarray) -> np.ndarray:
     """Indices of the points sorted by cells of ~64 points' volume (x, then y, then z)."""
-    origin = points.min(axis=0)
-    extent = points.max(axis=0) - origin + 1e-9
+    origin, high = bounds(points)
+    extent = high - origin + 1e-9
     size = float(np.cbrt(np.prod(extent) / len(points))) * 4
     shape = np.floor(extent / size).astype(np.int64) + 1
     keys = np.minimum(np.floor((points - origin) / size).astype(np.int64), shape - 1)

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from opgrasp.planner.config import PlannerConfig
+from opgrasp.planner.contact import bounds
 from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import CYLINDER, PLANE
 from opgrasp.planner.voxels import VoxelGrid
@@ -40,8 +41,8 @@ def _opposed_ball_pairs(c, n, query, radius, plane, half_w: float, tan_cone: flo
     Both exact conditions are applied after, in numpy, as before (issue 12: this replaces a
     6-D KD-tree query and numpy filters over ~10x more pairs).
     """
-    origin = c.min(axis=0)
-    extent = c.max(axis=0) - origin
+    origin, high = bounds(c)
+    extent = high - origin
     size = max(half_w, float(np.cbrt(np.prod(extent + half_w) / (1 << 22))))   # cells of a plate's half width, <= 4M
     shape = np.floor(extent / size).astype(np.int64) + 1
     keys = np.minimum(np.floor((c - origin) / size).astype(np.int64), shape - 1)

@@ -115,6 +115,17 @@ def group_sums(inverse, values, groups):   # pragma: no cover (compiled)
     return out
 
 
+@njit(cache=True, nogil=True)
+def row_sum(points):   # pragma: no cover (compiled)
+    """`points.sum(axis=0)` value for value (numpy adds the rows in order, column by column),
+    without numpy's slow reduction over rows of three; `row_sum(p) / len(p)` is `p.mean(axis=0)`."""
+    out = np.zeros(points.shape[1])
+    for i in range(points.shape[0]):
+        for j in range(points.shape[1]):
+            out[j] += points[i, j]
+    return out
+
+
 def _typical_count(counts: np.ndarray) -> float:
     """`np.median(np.take(counts, inverse))`, the count of the voxel a typical point lies in, from
     the voxel counts alone: each voxel's count repeated count times, sorted."""
