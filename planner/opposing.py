@@ -11,6 +11,7 @@ than half a voxel (the far face of a thin wall, `opposing_min_depth`) only when 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,14 +78,14 @@ def _candidates(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, 
         r = radius[a]
         t0 = max(min_depth, reach / 2 - r)                 # depth range the ball allows
         t1 = reach / 2 + r
-        wide = half_w if plane[a] else np.hypot(half_w, half_w + t1 * tan_cone)
+        wide = half_w if plane[a] else math.hypot(half_w, half_w + t1 * tan_cone)
         for d in range(3):
-            side = wide * np.sqrt(max(1.0 - n[a, d] * n[a, d], 0.0)) * loose + 1e-12
+            side = wide * math.sqrt(max(1.0 - n[a, d] * n[a, d], 0.0)) * loose + 1e-12
             e0, e1 = c[a, d] - t0 * n[a, d], c[a, d] - t1 * n[a, d]
             low = max(min(e0, e1) - side, query[a, d] - r * loose)
             high = min(max(e0, e1) + side, query[a, d] + r * loose)
-            lo[d] = max(int(np.floor((low - origin[d]) / size)), 0)
-            hi[d] = min(int(np.floor((high - origin[d]) / size)), shape[d] - 1)
+            lo[d] = max(int(math.floor((low - origin[d]) / size)), 0)
+            hi[d] = min(int(math.floor((high - origin[d]) / size)), shape[d] - 1)
         if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
             continue
         for i in range(lo[0], hi[0] + 1):
@@ -102,23 +103,17 @@ def _candidates(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, 
                     if depth <= min_depth - 1e-9:
                         continue
                     l0, l1, l2 = w0 + depth * n[a, 0], w1 + depth * n[a, 1], w2 + depth * n[a, 2]
-                    bound = half_w if plane[a] else np.hypot(half_w, half_w + max(depth, 0.0) * tan_cone)
+                    bound = half_w if plane[a] else math.hypot(half_w, half_w + max(depth, 0.0) * tan_cone)
                     if l0 * l0 + l1 * l1 + l2 * l2 > bound * bound * loose + 1e-18:
                         continue
-                    if k == cap:
+                    if k == cap:                               # full: double both
                         cap *= 2
-                        out_a = _grown(out_a, cap)
-                        out_b = _grown(out_b, cap)
+                        grown_a, grown_b = np.empty(cap, np.int64), np.empty(cap, np.int64)
+                        grown_a[:k], grown_b[:k] = out_a, out_b
+                        out_a, out_b = grown_a, grown_b
                     out_a[k], out_b[k] = a, b
                     k += 1
     return out_a[:k].copy(), out_b[:k].copy()
-
-
-@njit(cache=True, nogil=True)
-def _grown(arr, cap):   # pragma: no cover (compiled)
-    out = np.empty(cap, arr.dtype)
-    out[:arr.shape[0]] = arr
-    return out
 
 
 def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> Opposing:
