@@ -124,13 +124,19 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int,
     idx = rng.integers(len(sample), size=(trials, 4))
     mean, cov, med = _lmeds_kernel(sample, idx)
     scale = cov * max(med, 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
-    count, mean, cov = _inlier_moments(coords, mean, np.linalg.inv(scale), _CHI2_3_975)
+    count, mean, cov = _inlier_moments(coords, mean, _inverse(scale), _CHI2_3_975)
     if count < 4:
         count, mean, cov = _inlier_moments(coords, mean, np.zeros((3, 3)), np.inf)
     sigmas = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))
     if not members:
         return sigmas, None
-    return sigmas, _within(coords, mean, np.linalg.inv(cov + 1e-9 * np.eye(3)), _CHI2_3_999)
+    return sigmas, _within(coords, mean, _inverse(cov + 1e-9 * np.eye(3)), _CHI2_3_999)
+
+
+def _inverse(c: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite 3 x 3 (`_inverse3`: no LAPACK call per bin)."""
+    _, i00, i01, i02, i11, i12, i22 = _inverse3(c)
+    return np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
 
 
 @njit(cache=True, nogil=True)

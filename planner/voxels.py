@@ -149,6 +149,8 @@ def thin_per_voxel(points, origin, size: float, cap: int) -> np.ndarray:
     """
     code = _voxel_codes(points, origin, size)[0]
     _, inverse, counts = group_codes(code)
+    if counts.max(initial=0) <= cap:             # nothing to thin (the paper's density)
+        return np.arange(len(code))
     order = stable_group_order(inverse, len(counts))
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     rank = np.arange(len(code)) - np.repeat(starts, counts)
