@@ -55,19 +55,49 @@ class PointGrid:
 _MAX_GRID_CELLS = 1 << 22   # 4M cells (32 MB of starts): a larger bounding box gets coarser cells
 
 
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest corner of (n, 3) points, column by column: numpy's `min(axis=0)` over
+    rows of three is ~10x slower."""
+    return (np.array([points[:, i].min() for i in range(points.shape[1])]),
+            np.array([points[:, i].max() for i in range(points.shape[1])]))
+
+
 def point_grid(points, normals, size: float) -> PointGrid:
     """Bucket points into cells of at least `size` m (coarser if the box would need too many)."""
     points, normals = np.asarray(points, dtype=float), np.asarray(normals, dtype=float)
-    origin = points.min(axis=0) if len(points) else np.zeros(3)
-    extent = (points.max(axis=0) - origin) if len(points) else np.zeros(3)
+    origin, high = bounds(points) if len(points) else (np.zeros(3), np.zeros(3))
+    extent = high - origin
     size = max(float(size), float(np.cbrt(np.prod(extent + size) / _MAX_GRID_CELLS)))
     shape = np.floor(extent / size).astype(np.int64) + 1
-    keys = np.minimum(np.floor((points - origin) / size).astype(np.int64), shape - 1)
-    code = (keys[:, 0] * shape[1] + keys[:, 1]) * shape[2] + keys[:, 2]
-    order = np.argsort(code, kind="stable")
-    start = np.concatenate([[0], np.cumsum(np.bincount(code, minlength=int(np.prod(shape))))])
-    return PointGrid(np.ascontiguousarray(points[order]), np.ascontiguousarray(normals[order]), origin, size,
-                     shape, start.astype(np.int64))
+    sorted_points, sorted_normals, start = _bucket(np.ascontiguousarray(points), np.ascontiguousarray(normals),
+                                                   origin, size, shape)
+    return PointGrid(sorted_points, sorted_normals, origin, size, shape, start)
+
+
+@njit(cache=True, nogil=True)
+def _bucket(points, normals, origin, size, shape):   # pragma: no cover (compiled)
+    """Counting sort of the points by cell (x, then y, then z; input order within a cell, as a
+    stable argsort of the cell codes): sorted points, normals and the cells' starts."""
+    n = points.shape[0]
+    code = np.empty(n, np.int64)
+    start = np.zeros(shape[0] * shape[1] * shape[2] + 1, np.int64)
+    for i in range(n):
+        k0 = min(int(np.floor((points[i, 0] - origin[0]) / size)), shape[0] - 1)
+        k1 = min(int(np.floor((points[i, 1] - origin[1]) / size)), shape[1] - 1)
+        k2 = min(int(np.floor((points[i, 2] - origin[2]) / size)), shape[2] - 1)
+        code[i] = (k0 * shape[1] + k1) * shape[2] + k2
+        start[code[i] + 1] += 1
+    for c in range(1, start.shape[0]):
+        start[c] += start[c - 1]
+    fill = start[:-1].copy()
+    out_p = np.empty_like(points)
+    out_n = np.empty_like(normals)
+    for i in range(n):
+        j = fill[code[i]]
+        fill[code[i]] += 1
+        out_p[j] = points[i]
+        out_n[j] = normals[i]
+    return out_p, out_n, start
 
 
 def contact_grid(points, normals, gripper: Gripper, config: PlannerConfig) -> PointGrid:
@@ -126,12 +156,17 @@ def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, points, normal
     for p in range(n_pads):
         covered[:] = False
         c = pad_centers[p]
-        for d in range(3):
-            lo[d] = max(int(np.floor((c[d] - radius - origin[d]) / size)), 0)
-            hi[d] = min(int(np.floor((c[d] + radius - origin[d]) / size)), shape[d] - 1)
-        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
-            continue                                    # the ball misses the points' box
         x0, x1, x2 = x_axes[p, 0], x_axes[p, 1], x_axes[p, 2]
+        for d in range(3):
+            # Only the ball's slab within `tol` of the pad plane can touch: its extent along world
+            # axis d is radius * sqrt(1 - x_d^2) + tol * |x_d| (a hair wider for rounding), which
+            # scans ~1/3 of the ball's cube of cells for a face-aligned pad.
+            xd = x_axes[p, d]
+            reach = min(radius, radius * np.sqrt(max(1.0 - xd * xd, 0.0)) + tol * abs(xd)) * (1 + 1e-9) + 1e-12
+            lo[d] = max(int(np.floor((c[d] - reach - origin[d]) / size)), 0)
+            hi[d] = min(int(np.floor((c[d] + reach - origin[d]) / size)), shape[d] - 1)
+        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
+            continue                                    # the slab misses the points' box
         for i in range(lo[0], hi[0] + 1):
             for j in range(lo[1], hi[1] + 1):
                 base = (i * shape[1] + j) * shape[2]
@@ -210,3 +245,104 @@ def _covered_cells(pad, u, v, angles, n_pads: int, gripper: Gripper, cell: float
     covered = np.zeros(n_pads * r * n_y * n_z, dtype=bool)
     covered[np.take(code, np.flatnonzero(inside)).astype(np.int64)] = True
     return covered.reshape(n_pads * r, n_y * n_z).sum(axis=1)
+
+
+def offered_cells(poses: np.ndarray, radius: np.ndarray, half_depth: np.ndarray, grid: PointGrid,
+                  gripper: Gripper, cell: float, limit: np.ndarray | None = None) -> np.ndarray:
+    """(k,) pad cells of each (k, 4, 4) pose into which a point of `grid` projects that lies within
+    `radius` (k,) of the pose's centre and within `half_depth` (k,) of its pad midplane along x: the
+    silhouette `offer.offered_areas` defines (its numpy path is the reference), in one compiled pass.
+
+    limit : (k,) cells; a pose's count stops as soon as it exceeds its limit (the caller only asks
+    whether it does), so it is exact up to the limit and above it otherwise."""
+    poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 4, 4)
+    n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
+    n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
+    limit = np.full(len(poses), np.inf) if limit is None else np.ascontiguousarray(limit, dtype=float)
+    return _offer_cells(poses, np.ascontiguousarray(radius, dtype=float), np.ascontiguousarray(half_depth, dtype=float),
+                        grid.points, grid.origin, grid.size, grid.shape, grid.start,
+                        gripper.finger_width / 2, gripper.finger_length / 2, cell, n_y, n_z, limit)
+
+
+@njit(cache=True, nogil=True)
+def _offer_cells(poses, radius, half_depth, points, origin, size, shape, start, half_w, half_l, cell,
+                 n_y, n_z, limit):   # pragma: no cover (compiled)
+    """Per pose, the points of the grid cells under the box of the pad cells (within the ball),
+    tested as offer.py's numpy path does, operation for operation."""
+    k = poses.shape[0]
+    n_cells = n_y * n_z
+    counts = np.zeros(k, np.int64)
+    covered = np.zeros(n_cells + 1, np.bool_)
+    lo = np.zeros(3, np.int64)
+    hi = np.zeros(3, np.int64)
+    # Half extents of the pad cells' box in y and z (the cell grid may overhang the pad).
+    ext_y = max(half_w, n_y * cell - half_w)
+    ext_z = max(half_l, n_z * cell - half_l)
+    for p in range(k):
+        covered[:] = False
+        R = poses[p]
+        rad = radius[p]
+        for d in range(3):
+            # The box's extent along world axis d (capped by the ball), a hair wider for rounding.
+            reach = abs(R[d, 0]) * half_depth[p] + abs(R[d, 1]) * ext_y + abs(R[d, 2]) * ext_z
+            reach = min(reach, rad) * (1 + 1e-9) + 1e-12
+            lo[d] = max(int(np.floor((R[d, 3] - reach - origin[d]) / size)), 0)
+            hi[d] = min(int(np.floor((R[d, 3] + reach - origin[d]) / size)), shape[d] - 1)
+        if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
+            continue
+        r2 = rad * rad
+        # A grid cell is scanned only when it may meet the pose's box: its centre within the box's
+        # half extent plus the cell's half extent along each of the box's axes (a tilted box's
+        # axis-aligned bounds hold several times the points it does).
+        h = size / 2 * (1 + 1e-6) + 1e-9
+        ax = h * (abs(R[0, 0]) + abs(R[1, 0]) + abs(R[2, 0])) + half_depth[p]
+        ay = h * (abs(R[0, 1]) + abs(R[1, 1]) + abs(R[2, 1])) + ext_y
+        az = h * (abs(R[0, 2]) + abs(R[1, 2]) + abs(R[2, 2])) + ext_z
+        count = 0
+        for i in range(lo[0], hi[0] + 1):
+            if count > limit[p]:
+                break
+            g0 = origin[0] + (i + 0.5) * size - R[0, 3]
+            for j in range(lo[1], hi[1] + 1):
+                if count > limit[p]:
+                    break
+                g1 = origin[1] + (j + 0.5) * size - R[1, 3]
+                base = (i * shape[1] + j) * shape[2]
+                for kz in range(lo[2], hi[2] + 1):
+                    if start[base + kz] == start[base + kz + 1]:
+                        continue
+                    g2 = origin[2] + (kz + 0.5) * size - R[2, 3]
+                    if (abs(g0 * R[0, 0] + g1 * R[1, 0] + g2 * R[2, 0]) > ax
+                            or abs(g0 * R[0, 1] + g1 * R[1, 1] + g2 * R[2, 1]) > ay
+                            or abs(g0 * R[0, 2] + g1 * R[1, 2] + g2 * R[2, 2]) > az):
+                        continue
+                    count += _offer_mark(points, start[base + kz], start[base + kz + 1], R, r2, half_depth[p],
+                                         half_w, half_l, cell, n_y, n_z, covered)
+                    if count > limit[p]:
+                        break
+        counts[p] = count
+    return counts
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _offer_mark(points, q0, q1, R, r2, half_depth, half_w, half_l, cell, n_y, n_z, covered):   # pragma: no cover
+    """Mark the pad cells of points q0:q1 that lie in the ball and between the pads (offer.py's
+    tests); the number of cells newly marked."""
+    new = 0
+    for q in range(q0, q1):
+        r0 = points[q, 0] - R[0, 3]
+        r1 = points[q, 1] - R[1, 3]
+        r2_ = points[q, 2] - R[2, 3]
+        if r0 * r0 + r1 * r1 + r2_ * r2_ > r2:
+            continue
+        if abs(r0 * R[0, 0] + r1 * R[1, 0] + r2_ * R[2, 0]) > half_depth:
+            continue
+        u = r0 * R[0, 2] + r1 * R[1, 2] + r2_ * R[2, 2]
+        v = -(r0 * R[0, 1] + r1 * R[1, 1] + r2_ * R[2, 1])
+        iy = np.floor((u * 0.0 - v * 1.0 + half_w) / cell)
+        iz = np.floor((u * 1.0 + v * 0.0 + half_l) / cell)
+        if iy >= 0 and iy < n_y and iz >= 0 and iz < n_z:
+            slot = int(iy) * n_z + int(iz)
+            new += not covered[slot]
+            covered[slot] = True
+    return new

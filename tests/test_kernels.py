@@ -72,6 +72,36 @@ def test_contact_kernel_with_a_reused_grid_and_points_outside_every_ball():
     assert areas.shape == (2, 1, 2) and (areas == 0).all()
 
 
+@pytest.mark.parametrize("gripper", [GRIPPER, Gripper(finger_width=0.017, finger_length=0.017), ODD],
+                         ids=["plate", "franka", "odd"])
+def test_offer_kernel_counts_the_silhouette_the_numpy_definition_counts(gripper):
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    from opgrasp.planner.contact import contact_grid
+    from opgrasp.planner.offer import offered_areas
+    rng = np.random.default_rng(6)
+    cloud = sample_cloud(load_builtin("cylinder").mesh, SamplingConfig(points_count=10800), seed=0)
+    k = 600                                         # over two of offer.py's chunks: their balls differ
+    poses = np.zeros((k, 4, 4))
+    poses[:, :3, :3] = Rotation.random(k, random_state=1).as_matrix()
+    poses[:, :3, 3] = cloud.points[rng.choice(len(cloud), k)] + rng.normal(scale=0.02, size=(k, 3))
+    poses[:, 3, 3] = 1.0
+    widths = rng.uniform(0.0, 0.1, k)
+    config = PlannerConfig()
+    want = offered_areas(poses, widths, cloud.points, cKDTree(cloud.points), gripper, config)
+    got = offered_areas(poses, widths, cloud.points, contact_grid(cloud.points, cloud.normals, gripper, config),
+                        gripper, config)
+    np.testing.assert_array_equal(got, want)
+    assert (want > 0).mean() > 0.3 and (want == 0).any()    # both outcomes occur
+    limit = rng.uniform(0, gripper.pad_area, k)            # counted only until the limit is passed
+    capped = offered_areas(poses, widths, cloud.points, contact_grid(cloud.points, cloud.normals, gripper, config),
+                           gripper, config, limit)
+    below = want <= limit
+    np.testing.assert_array_equal(capped[below], want[below])
+    assert (capped[~below] > limit[~below]).all() and (capped[~below] <= want[~below]).all() and (~below).any()
+
+
 def _reference_clearance(poses, obstacles, gripper, margin, widths=None):
     """The numpy definition of `hand_clearance` (the code it replaced)."""
     local = np.einsum("kji,kuj->kui", poses[:, :3, :3], obstacles[None] - poses[:, None, :3, 3])
@@ -199,3 +229,106 @@ def test_grid_neighbours_are_the_kdtree_neighbours(kind):
     np.testing.assert_array_equal(got_d, want_d)         # the same distances, nearest first
     if kind != "duplicates":                               # ties aside, the same points
         assert all(set(a) == set(b) for a, b in zip(got.tolist(), want.tolist()))
+
+
+@pytest.mark.parametrize("n", [50, 600, 5000])
+def test_lmeds_kernels_fit_what_the_numpy_definition_fits(n):
+    from opgrasp.planner.hough import _robust_fit_numpy, robust_fit
+    rng = np.random.default_rng(8)
+    core = rng.normal(scale=[0.1, 0.05, 0.2], size=(n, 3)) @ _random_frames(rng, 3)[0]
+    coords = np.vstack([core, rng.uniform(-3, 3, size=(n // 10, 3))])     # a tenth outliers
+    got_sig, got_members = robust_fit(coords, np.random.default_rng(n), 64)
+    want_sig, want_members = _robust_fit_numpy(coords, np.random.default_rng(n), 64)
+    np.testing.assert_allclose(got_sig, want_sig, rtol=1e-9)
+    np.testing.assert_array_equal(got_members, want_members)
+    assert 0.8 < got_members[:n].mean() and got_members[n:].mean() < 0.5      # the outliers are not members
+
+
+def test_hough_coordinate_kernels_are_the_numpy_coordinates():
+    from opgrasp.planner.hough import _bin_index, _local_coords, _perpendicular_frame, hough_coordinates
+    cloud = sample_cloud(load_builtin("cylinder").mesh, SamplingConfig(points_count=20000), seed=0)
+    config = PlannerConfig.paper()
+    centroid = cloud.points.mean(axis=0)
+    frame = _perpendicular_frame(cloud.normals)
+    rho, keys, n_theta, n_phi = _bin_index(cloud.points, cloud.normals, centroid, frame, config)
+    want_rho = np.einsum("ij,ij->i", cloud.points - centroid, cloud.normals)
+    theta, phi = hough_coordinates(cloud.normals, frame)
+    ti = np.clip(np.rint(theta / config.theta_bin).astype(np.int64), 0, n_theta)
+    pj = np.where((ti == 0) | (ti == n_theta), 0, np.mod(np.rint(phi / config.phi_bin).astype(np.int64), n_phi))
+    np.testing.assert_allclose(rho, want_rho, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(keys, np.column_stack([ti, pj, np.rint(want_rho / config.rho_bin).astype(np.int64)]))
+    assert len(np.unique(keys, axis=0)) > 10
+    coords, pole = _local_coords(cloud.normals, want_rho, config)
+    local = _perpendicular_frame(cloud.normals)
+    mean = cloud.normals.sum(axis=0)
+    theta, phi = hough_coordinates(cloud.normals, local)
+    phi = np.angle(np.exp(1j * (phi - np.arctan2(mean @ local[1], mean @ local[0]))))
+    want = np.column_stack([theta / config.theta_bin, phi / config.phi_bin, want_rho / config.rho_bin])
+    wrapped = np.abs(np.abs(phi) - np.pi) < 1e-9                  # +-pi may come out either side
+    np.testing.assert_allclose(coords[~wrapped], want[~wrapped], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(pole, local[2])
+
+
+@pytest.mark.parametrize("name", ["box", "cylinder", "sphere"])
+@pytest.mark.parametrize("preset", ["paper", "everyday"])
+def test_opposing_scan_finds_the_partners_all_pairs_find(name, preset, monkeypatch):
+    """The grid scan against every (a, b) pair through the same exact tests."""
+    import opgrasp.planner.opposing as opposing
+    from opgrasp.planner.hough import classify_shapes
+    from opgrasp.planner.voxels import voxelize
+    config = PlannerConfig.paper() if preset == "paper" else PlannerConfig()
+    cloud = sample_cloud(load_builtin(name).mesh, SamplingConfig(points_count=8000), seed=0)
+    h = classify_shapes(cloud.points, cloud.normals, config)
+    vox = voxelize(cloud.points, cloud.normals, h.labels, h.cluster, h.cluster_axes, h.centroid, config)
+    got = opposing.find_opposing(vox, GRIPPER, config)
+
+    def every_pair(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, max_angle):
+        a, b = (g.ravel() for g in np.meshgrid(np.arange(len(c)), np.arange(len(c)), indexing="ij"))
+        opposed = np.einsum("ij,ij->i", n[a], n[b]) <= -np.cos(max_angle)
+        off = c[b] - query[a]
+        inside = np.einsum("ij,ij->i", off, off) <= radius[a] ** 2
+        return a[opposed & inside], b[opposed & inside]
+
+    monkeypatch.setattr(opposing, "_opposed_ball_pairs", every_pair)
+    want = opposing.find_opposing(vox, GRIPPER, config)
+    np.testing.assert_array_equal(got.partner, want.partner)
+    np.testing.assert_array_equal(got.depth, want.depth)
+    assert got.keep.sum() > 100 and (got.partner[got.keep] >= 0).all()
+
+
+def test_sampled_noise_is_the_numpy_formula_bit_for_bit():
+    from opgrasp.planner.cloud import OrientedCloud, _face_crosses, _sampled_face_normals
+    mesh = load_builtin("cylinder").mesh
+    config = SamplingConfig(points_count=5000)
+    got = sample_cloud(mesh, config, seed=3)
+    mesh = load_builtin("cylinder").mesh          # fresh: the first call may leave normals in trimesh's cache
+    rng = np.random.default_rng(3)
+    crosses, areas = _face_crosses(mesh)
+    points, faces = sample_surface(mesh, config.points_count, rng, areas)
+    normals = _sampled_face_normals(mesh, faces, crosses)
+    offset = rng.normal(scale=config.normal_noise_sigma, size=normals.shape)
+    offset -= np.sum(offset * normals, axis=1, keepdims=True) * normals
+    normals = normals + offset
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    points = points + rng.normal(scale=config.position_noise_sigma, size=points.shape)
+    want = OrientedCloud(points, normals)                 # which renormalises, as sample_cloud's does
+    np.testing.assert_array_equal(got.normals, want.normals)
+    np.testing.assert_array_equal(got.points, want.points)
+
+
+def test_voxel_kernels_are_the_numpy_definitions():
+    from opgrasp.planner.voxels import _typical_count, _voxel_codes, group_codes, group_sums, key_range
+    rng = np.random.default_rng(9)
+    pts = rng.normal(scale=0.05, size=(20000, 3))
+    origin = pts.mean(axis=0)
+    code, low, span = _voxel_codes(pts, origin, 0.01)
+    keys = np.floor((pts - origin) / 0.01 + 0.5).astype(np.int64)
+    want_low, want_span = key_range(keys)
+    np.testing.assert_array_equal(low, want_low)
+    np.testing.assert_array_equal(span, want_span)
+    np.testing.assert_array_equal(code, ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2]
+                                  + (keys[:, 2] - low[2]))
+    _, inverse, counts = group_codes(code)
+    sums = group_sums(inverse, pts, len(counts))
+    np.testing.assert_array_equal(sums, np.column_stack([np.bincount(inverse, weights=pts[:, i]) for i in range(3)]))
+    assert _typical_count(counts) == np.median(np.take(counts, inverse)) and counts.max() > 1
