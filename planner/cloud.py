@@ -55,9 +55,21 @@ _MMAP_THRESHOLD = 1 << 30
 _TRIM_THRESHOLD = 1 << 29
 
 
+LARGE_CLOUD = 500_000   # points; below it the temporaries stay under glibc's threshold anyway
+
+
+def reuse_freed_memory(n_points: int) -> bool:
+    """Tune glibc's malloc (see above) once a cloud of `LARGE_CLOUD` points or more arrives; it is
+    process-wide, so small clouds leave it alone and `OPGRASP_NO_MALLOC_TUNING=1` turns it off.
+    Returns whether the process is tuned (False where not glibc)."""
+    import os
+    if n_points < LARGE_CLOUD or os.environ.get("OPGRASP_NO_MALLOC_TUNING", "") not in ("", "0"):
+        return False
+    return _tune_malloc()
+
+
 @lru_cache(maxsize=1)
-def reuse_freed_memory() -> bool:
-    """Tune glibc's malloc once per process for large clouds (see above); False where not glibc."""
+def _tune_malloc() -> bool:
     import ctypes
     try:
         libc = ctypes.CDLL("libc.so.6")

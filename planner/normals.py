@@ -387,8 +387,8 @@ def estimate_normals(points, *, k: int | None = None, viewpoint=None,
     if k is not None:
         config = NormalConfig(k=k, ambiguous_cos=config.ambiguous_cos,
                               propagation_rounds=config.propagation_rounds)
-    reuse_freed_memory()   # large clouds: big temporaries reuse the heap (cloud.py)
     p = _check_points(points, config.k)
+    reuse_freed_memory(len(p))   # large clouds: big temporaries reuse the heap (cloud.py)
     centroid = row_sum(p) / len(p)                  # p.mean(axis=0), value for value
     # Large clouds are processed in cell order: a point's neighbours then lie near it in memory
     # (the gathers of the neighbour search, PCA and orientation hit the cache); the normals go

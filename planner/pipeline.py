@@ -54,7 +54,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     if extent > MAX_EXTENT_M:
         raise OpgraspError(f"the cloud is {extent:g} m across, which looks like millimetres; "
                            "scale the points to metres (or use --scale with --mesh)")
-    reuse_freed_memory()   # large clouds: big temporaries reuse the heap (cloud.py, issue 12)
+    reuse_freed_memory(len(cloud))   # large clouds: big temporaries reuse the heap (cloud.py, issue 12)
     seconds = {}
     t0 = time.perf_counter()
     hough = classify_shapes(cloud.points, cloud.normals, config)

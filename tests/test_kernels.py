@@ -332,3 +332,13 @@ def test_voxel_kernels_are_the_numpy_definitions():
     sums = group_sums(inverse, pts, len(counts))
     np.testing.assert_array_equal(sums, np.column_stack([np.bincount(inverse, weights=pts[:, i]) for i in range(3)]))
     assert _typical_count(counts) == np.median(np.take(counts, inverse)) and counts.max() > 1
+
+
+def test_malloc_tuning_only_for_large_clouds_and_can_be_turned_off(monkeypatch):
+    import sys
+    from opgrasp.planner import cloud
+    assert cloud.reuse_freed_memory(cloud.LARGE_CLOUD - 1) is False          # small clouds leave malloc alone
+    monkeypatch.setenv("OPGRASP_NO_MALLOC_TUNING", "1")
+    assert cloud.reuse_freed_memory(10 * cloud.LARGE_CLOUD) is False
+    monkeypatch.delenv("OPGRASP_NO_MALLOC_TUNING")
+    assert cloud.reuse_freed_memory(cloud.LARGE_CLOUD) is sys.platform.startswith("linux")
