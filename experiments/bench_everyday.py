@@ -26,9 +26,9 @@ from opgrasp.planner.pipeline import plan_cloud
 TABLE = (0.0, 0.0, 1.0, 0.0)
 
 
-def bench(repeat: int = 3, names=None) -> dict:
-    configs = {"default": dataclasses.replace(PlannerConfig(), support_plane=TABLE),
-               "paper": PlannerConfig.paper(support_plane=TABLE)}
+def best_plans(configs: dict, repeat: int = 3, names=None) -> list:
+    """Per everyday object: (name, {key: the fastest of `repeat` PlanResults}) of the same seeded
+    cloud (seed 0), the configs interleaved so that machine load hits them alike."""
     rows = []
     for name in names or everyday_names():
         obj = load_everyday(name)
@@ -39,8 +39,16 @@ def bench(repeat: int = 3, names=None) -> dict:
                 r = plan_cloud(cloud, config=config, center_of_mass=obj.center_of_mass, mass=obj.mass)
                 if best[key] is None or r.stats["seconds"]["total"] < best[key].stats["seconds"]["total"]:
                     best[key] = r
-        rows.append({"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"]}
-                                      for k, r in best.items()}})
+        rows.append((name, best))
+    return rows
+
+
+def bench(repeat: int = 3, names=None) -> dict:
+    configs = {"default": dataclasses.replace(PlannerConfig(), support_plane=TABLE),
+               "paper": PlannerConfig.paper(support_plane=TABLE)}
+    rows = [{"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"]}
+                              for k, r in best.items()}}
+            for name, best in best_plans(configs, repeat, names)]
     total = {k: round(sum(row[k]["seconds"]["total"] for row in rows), 4) for k in configs}
     return {"format": "opgrasp.bench_everyday/1", "repeat": repeat, "total_seconds": total,
             "objects": rows, "machine": machine_info()}

@@ -18,13 +18,9 @@ import dataclasses
 import json
 from pathlib import Path
 
+from opgrasp.experiments.bench_everyday import TABLE, best_plans
 from opgrasp.machine import machine_info
-from opgrasp.planner.cloud import sample_cloud
-from opgrasp.planner.config import PREGRASP_ORDERS, PlannerConfig, SamplingConfig
-from opgrasp.planner.everyday import everyday_names, load_everyday
-from opgrasp.planner.pipeline import plan_cloud
-
-TABLE = (0.0, 0.0, 1.0, 0.0)
+from opgrasp.planner.config import PREGRASP_ORDERS, PlannerConfig
 
 
 def configs() -> dict:
@@ -36,19 +32,10 @@ def configs() -> dict:
 
 def bench(repeat: int = 3, names=None) -> dict:
     cfgs = configs()
-    rows = []
-    for name in names or everyday_names():
-        obj = load_everyday(name)
-        cloud = sample_cloud(obj.mesh, SamplingConfig(), seed=0)
-        best = {k: None for k in cfgs}
-        for _ in range(repeat):
-            for key, config in cfgs.items():
-                r = plan_cloud(cloud, config=config, center_of_mass=obj.center_of_mass, mass=obj.mass)
-                if best[key] is None or r.stats["seconds"]["total"] < best[key].stats["seconds"]["total"]:
-                    best[key] = r
-        rows.append({"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"],
-                                          "candidates_pregrasp": r.stats.get("candidates_pregrasp", 0)}
-                                      for k, r in best.items()}})
+    rows = [{"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"],
+                                  "candidates_pregrasp": r.stats.get("candidates_pregrasp", 0)}
+                              for k, r in best.items()}}
+            for name, best in best_plans(cfgs, repeat, names)]
     total = {k: round(sum(row[k]["seconds"]["total"] for row in rows), 4) for k in cfgs}
     search = {k: round(sum(row[k]["seconds"]["search"] for row in rows), 4) for k in cfgs}
     covered = {k: sum(row[k]["candidates"] > 0 for row in rows) for k in cfgs}
