@@ -275,6 +275,11 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     x = voxels.normals[opposing.partner[idx]] - voxels.normals[idx]
     x /= np.linalg.norm(x, axis=1, keepdims=True)
     widths = np.einsum("ij,ij->i", voxels.centers[opposing.partner[idx]] - voxels.centers[idx], x)
+    # Both faces of a wall thinner than the point noise can pair with their centroids swapped along
+    # x (an espresso cup's 2 mm wall read -1.5 mm): the wall is then thinner than we can measure,
+    # so it is 0 wide, not negative (which the grasp file refuses). The paper's half-voxel depth
+    # keeps its widths positive.
+    widths = np.maximum(widths, 0.0)
     centers = voxels.centers[idx] + x * (widths / 2)[:, None]
     e1, e2 = _approach_basis(x, frame[2], frame[0])
     grid = tree if isinstance(tree, PointGrid) else contact_grid(points, normals, gripper, config)

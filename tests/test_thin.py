@@ -212,3 +212,15 @@ def test_default_planner_moves_with_the_input():
     d = np.linalg.norm(b.grasps.poses[:, None, :3, 3] - expected[None, :, :3, 3], axis=2)
     axes = np.einsum("kij,lij->kl", b.grasps.poses[:, :3, :3], expected[:, :3, :3])
     assert ((d < 1e-3) & (axes > 3 - 1e-6)).any(axis=1).mean() >= 0.95
+
+
+def test_a_wall_thinner_than_the_noise_gives_no_negative_width_and_the_file_reads_back(tmp_path):
+    # seed 0: two faces of the espresso cup's wall pair with swapped centroids (read -1.5 mm before)
+    from opgrasp.planner.everyday import load_everyday
+    from opgrasp.planner.grasps import read_grasp_file
+    from opgrasp.planner.pipeline import plan
+    job = plan(load_everyday("espresso_cup"), seed=0, support_below=True)
+    assert len(job.grasps) > 0 and job.grasps.widths.min() >= 0.0
+    path = tmp_path / "cup.grasps.json"
+    job.write(path)
+    assert len(read_grasp_file(path)[1].widths) == len(job.grasps)
