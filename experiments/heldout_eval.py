@@ -1,0 +1,187 @@
+"""Out-of-sample evaluation of validated grasps (issue 9): the batch's evaluation trial is the
+validation's unperturbed trial 0 (deterministic simulator), so validated top-1 / top-10 is partly
+in-sample. Here every evaluated grasp runs under M fresh perturbations drawn with a seed other
+than the validation's (same distributions as `ValidationConfig`, all M perturbed), and three
+orders of the same candidates are scored on those held-out trials:
+
+- planner : the planner's order (no validation), from each grasp's `planned_rank`;
+- gate    : the batch's validated order (the grasp file as written, `nominal="gate"`);
+- off     : validation re-run on the planner's order with `nominal="off"` (all N perturbed, drawn
+            from the validation's seed: the rule before the gate).
+
+Over a finished batch folder made with `opgrasp batch ... --validate K` (default gate). Per object
+the union of the three top-10s runs as one `mujoco.rollout` batch (M trials each, the same M draws
+for every grasp), plus one unperturbed trial each (the in-sample evaluation, for comparison).
+Top-1: the share of its M held-out trials the first grasp lifted; top-10: the share over the first
+min(10, n) grasps x M. Pooled: top-1 over all objects (no grasp: 0) and over those with grasps,
+top-10 over those with grasps.
+
+Run: python -m opgrasp.experiments.heldout_eval FOLDER -o OUT.json [-m 8] [--eval-seed S]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from opgrasp.errors import OpgraspError
+
+ORDERS = ("planner", "gate", "off")
+
+
+def heldout_config(validation: dict, m: int, eval_seed: int | None):
+    """The held-out draws' ValidationConfig: the validation's distributions, M trials, all
+    perturbed, `eval_seed` (None: the validation's seed + 1), which must differ from the validation's."""
+    from opgrasp.sim.validate import ValidationConfig
+    base = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in validation.items()})
+    seed = int(base.seed) + 1 if eval_seed is None else int(eval_seed)
+    if seed == int(base.seed):
+        raise OpgraspError(f"--eval-seed {seed} is the validation's seed: the held-out draws would repeat "
+                           "the validation's; pass another seed")
+    if int(m) < 1:
+        raise OpgraspError(f"-m must be an integer >= 1 (held-out perturbations per grasp), got {m}")
+    return dataclasses.replace(base, trials=int(m), seed=seed, nominal="off")
+
+
+def heldout_lifted(scene, grasps, config) -> np.ndarray:
+    """(len(grasps), M) bool: each grasp under the M perturbations of `config` (one rollout batch)."""
+    from opgrasp.sim.rollout import run_trials
+    from opgrasp.sim.validate import draw_perturbations, perturbed_poses
+    k, m = len(grasps), int(config.trials)
+    if k == 0:
+        return np.zeros((0, m), bool)
+    pert = draw_perturbations(config, float(scene.physics.friction[0]))
+    flat = perturbed_poses(np.asarray(grasps.poses, float), pert).reshape(k * m, 4, 4)
+    res = run_trials(scene, flat, friction=np.tile(pert.friction, k), mass_scale=np.tile(pert.mass_scale, k),
+                     openings=np.repeat(np.asarray(grasps.openings, float), m), threads=config.threads)
+    return np.array([r["outcome"] == "lifted" for r in res]).reshape(k, m)
+
+
+def order_scores(lifted: np.ndarray, order: np.ndarray, top: int = 10) -> dict:
+    """top-1 and top-`top` success of `order` (indices into the rows of `lifted`, (k, M) bool)."""
+    head = np.asarray(order, int)[:top]
+    if len(head) == 0:
+        return {"top1": None, "top10": None}
+    return {"top1": float(lifted[head[0]].mean()), "top10": float(lifted[head].mean())}
+
+
+def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
+    """One object of a validated batch folder: its three top-10 orders scored on held-out trials."""
+    from opgrasp.planner.grasps import read_grasp_file
+    from opgrasp.planner.gripper import gripper_from_dict
+    from opgrasp.planner.objects import resolve_object
+    from opgrasp.sim import resolve
+    from opgrasp.sim.rollout import build_rollout_scene, run_trials
+    from opgrasp.sim.validate import ValidationConfig, validate
+
+    data, grasps = read_grasp_file(folder / f"{name}.grasps.json")
+    settings = json.loads((folder / f"{name}.results.json").read_text())["batch"]["settings"]
+    if not settings.get("validate"):
+        raise OpgraspError(f"{folder} was run without validation; run 'opgrasp batch ... --validate 20'")
+    if settings["validate"]["nominal"] != "gate":
+        raise OpgraspError(f"{folder} was validated with nominal '{settings['validate']['nominal']}'; "
+                           "this evaluation reads the gate's order from the files (run with the default)")
+    config = heldout_config(settings["validate"], m, eval_seed)
+    row = {"name": name, "candidates": len(grasps), "error": data.get("error")}
+    if len(grasps) == 0 or data.get("error"):
+        return row
+    t0 = time.perf_counter()
+    top = int(settings["top"] or 10)
+    planned_rank = np.array([g["planned_rank"] for g in data["grasps"]], int)
+    planned = grasps.subset(np.argsort(planned_rank))                # the planner's order
+    obj = resolve_object(data["object"], base=folder)
+    gripper = gripper_from_dict(data["gripper"])
+    physics = resolve(None, gripper)
+    vcfg = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings["validate"].items()})
+    off = validate(planned, obj, gripper, dataclasses.replace(vcfg, nominal="off"), physics=physics,
+                   protocol=settings["protocol"])
+    orders = {"planner": np.arange(len(planned)), "gate": planned_rank, "off": off.order}
+    union = np.unique(np.concatenate([o[:top] for o in orders.values()]))   # planned ranks, each run once
+    scene = build_rollout_scene(obj, gripper, physics, settings["protocol"])
+    lifted = heldout_lifted(scene, planned.subset(union), config)
+    nominal = np.array([r["outcome"] == "lifted" for r in run_trials(scene, np.asarray(planned.poses[union], float),
+                                                                     openings=planned.openings[union])])
+    at = {int(r): j for j, r in enumerate(union)}                    # planned rank -> row of `lifted`
+    for label, order in orders.items():
+        rows = np.array([at[int(r)] for r in order[:top]])
+        row[label] = {**order_scores(lifted, rows, top),
+                      "unperturbed": order_scores(nominal[:, None], rows, top),
+                      "planned_ranks": [int(r) for r in order[:top]]}
+    row.update(evaluated=len(union), heldout_trials=int(lifted.size), off_validated=int(len(off.trials)),
+               seconds=round(time.perf_counter() - t0, 2))
+    return row
+
+
+def pooled(rows: list[dict]) -> dict:
+    covered = [r for r in rows if r.get("gate")]
+    out = {"objects": len(rows), "covered": len(covered)}
+    for label in ORDERS:
+        for key, src in (("heldout", lambda r: r[label]), ("unperturbed", lambda r: r[label]["unperturbed"])):
+            t1 = [src(r)["top1"] for r in covered]
+            out[f"{label}_{key}"] = {"top1_all": float(sum(t1) / max(len(rows), 1)),
+                                     "top1_covered": float(np.mean(t1)) if t1 else None,
+                                     "top10_covered": float(np.mean([src(r)["top10"] for r in covered]))
+                                     if covered else None}
+    return out
+
+
+def run(folder: Path, out: Path, m: int, eval_seed: int | None, only=None) -> dict:
+    from opgrasp.machine import machine_info
+    from opgrasp.planner.grasps import write_json_atomic
+    names = [r["name"] for r in json.loads((folder / "summary.json").read_text())["objects"]]
+    names = [n for n in names if not only or n in only]
+    t0, load0 = time.perf_counter(), os.getloadavg()
+    rows = []
+    for name in names:
+        if not (folder / f"{name}.grasps.json").exists():
+            rows.append({"name": name, "candidates": 0, "error": "no grasp file"})
+            continue
+        rows.append(eval_object(folder, name, m, eval_seed))
+        print(name, rows[-1].get("seconds"), round(os.getloadavg()[0], 2), flush=True)
+    first = next((folder / f"{n}.results.json" for n in names if (folder / f"{n}.results.json").exists()), None)
+    validation = json.loads(first.read_text())["batch"]["settings"]["validate"] if first else {}
+    config = heldout_config(validation, m, eval_seed) if validation else None
+    result = {"format": "opgrasp.heldout_eval/1", "folder": str(folder), "m": int(m),
+              "eval_seed": None if config is None else int(config.seed),
+              "validation_seed": validation.get("seed"),
+              "heldout_config": None if config is None else
+              {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
+              "pooled": pooled(rows), "objects": rows,
+              "wall_seconds": round(time.perf_counter() - t0, 1),
+              "load_start": [round(x, 2) for x in load0], "load_end": [round(x, 2) for x in os.getloadavg()],
+              "machine": machine_info()}
+    write_json_atomic(out, result)
+    return result
+
+
+def table(result: dict) -> str:
+    p = result["pooled"]
+    lines = [f"| order | top-1 (of {p['objects']}) | top-1 (of the {p['covered']} with grasps) | top-10 (mean over "
+             f"the {p['covered']}) | unperturbed top-1 / top-10 (covered) |", "| --- | ---: | ---: | ---: | ---: |"]
+    for label in ORDERS:
+        h, u = p[f"{label}_heldout"], p[f"{label}_unperturbed"]
+        lines.append(f"| {label} | {100 * h['top1_all']:.1f} % | {100 * h['top1_covered']:.1f} % | "
+                     f"{100 * h['top10_covered']:.1f} % | {100 * u['top1_covered']:.1f} % / "
+                     f"{100 * u['top10_covered']:.1f} % |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("folder", type=Path, help="a batch folder made with --validate")
+    p.add_argument("-o", "--out", type=Path, required=True)
+    p.add_argument("-m", type=int, default=8, help="held-out perturbations per evaluated grasp")
+    p.add_argument("--eval-seed", type=int, help="seed of the held-out draws (default: validation seed + 1)")
+    p.add_argument("--only", help="comma-separated object names")
+    args = p.parse_args(argv)
+    result = run(args.folder, args.out, args.m, args.eval_seed, args.only.split(",") if args.only else None)
+    print(table(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""Out-of-sample evaluation of validated grasps (experiments/heldout_eval.py)."""
+import json
+
+import numpy as np
+import pytest
+
+from opgrasp.batch import run_batch
+from opgrasp.errors import OpgraspError
+from opgrasp.experiments.heldout_eval import heldout_config, heldout_lifted, order_scores, run
+from opgrasp.planner.gripper import load_gripper
+from opgrasp.sim import resolve
+from opgrasp.sim.rollout import build_rollout_scene
+from opgrasp.sim.validate import ValidationConfig, draw_perturbations, validate
+
+from test_validate import BAR, grasps
+
+GRIPPER = load_gripper()
+VALIDATION = {"top": 2, "trials": 8, "seed": 0, "nominal": "gate"}
+
+
+def test_heldout_draws_differ_from_the_validation_and_its_seed_is_refused():
+    cfg = heldout_config(VALIDATION, 8, None)
+    assert (cfg.seed, cfg.trials, cfg.nominal) == (1, 8, "off")
+    held, val = draw_perturbations(cfg), draw_perturbations(ValidationConfig(**VALIDATION))
+    assert not (held.friction[:, None] == val.friction[None]).any()           # no draw repeated
+    assert np.abs(held.position[0]).max() > 0                                      # trial 0 perturbed too
+    with pytest.raises(OpgraspError, match="validation's seed"):
+        heldout_config(VALIDATION, 8, 0)
+    with pytest.raises(OpgraspError, match="-m must be"):
+        heldout_config(VALIDATION, 0, 5)
+
+
+def test_heldout_rate_equals_validate_on_the_same_draws():
+    # the bar's off-centre grasp (y = 5 cm) fails part of its perturbed trials, the centred one few
+    g = grasps([0.05, 0.0], [0.9, 0.5])
+    cfg = heldout_config(VALIDATION, 8, 7)
+    scene = build_rollout_scene(BAR, GRIPPER, resolve(None, GRIPPER), "table")
+    lifted = heldout_lifted(scene, g, cfg)
+    v = validate(g, BAR, GRIPPER, ValidationConfig(top=2, trials=8, seed=7, nominal="off", max_candidates=2))
+    assert lifted.shape == (2, 8)
+    assert np.allclose(lifted.mean(axis=1), v.robust_success)
+    assert lifted[0].mean() < 1.0 and lifted[1].mean() > lifted[0].mean()
+
+
+def test_order_scores_read_top1_and_top10_from_the_order():
+    lifted = np.array([[1, 1, 0, 0], [1, 1, 1, 1], [0, 0, 0, 0]], bool)
+    assert order_scores(lifted, [1, 0, 2]) == {"top1": 1.0, "top10": pytest.approx(6 / 12)}
+    assert order_scores(lifted, [2, 1], top=1) == {"top1": 0.0, "top10": 0.0}
+    assert order_scores(lifted, []) == {"top1": None, "top10": None}
+
+
+def test_results_file_records_m_seed_and_the_three_orders(tmp_path):
+    run_batch(["builtin:box"], tmp_path, top=2, seed=0, validate=2, validate_max=2)
+    res = run(tmp_path, tmp_path / "heldout.json", 3, 11)
+    saved = json.loads((tmp_path / "heldout.json").read_text())
+    assert saved["m"] == 3 and saved["eval_seed"] == 11 and saved["validation_seed"] == 0
+    assert saved["heldout_config"]["trials"] == 3 and saved["heldout_config"]["nominal"] == "off"
+    box = saved["objects"][0]
+    grasp_file = json.loads((tmp_path / "box.grasps.json").read_text())["grasps"]
+    assert box["gate"]["planned_ranks"] == [g["planned_rank"] for g in grasp_file[:2]]
+    assert box["planner"]["planned_ranks"] == [0, 1]
+    assert box["heldout_trials"] == box["evaluated"] * 3
+    for label in ("planner", "gate", "off"):
+        assert 0 <= box[label]["top1"] <= 1 and box[label]["top1"] * 3 == pytest.approx(round(box[label]["top1"] * 3))
+    assert res["pooled"]["covered"] == 1
