@@ -35,31 +35,12 @@ ORDERS = ("planner", "gate", "off")
 
 
 def heldout_config(validation: dict, m: int, eval_seed: int | None):
-    """The held-out draws' ValidationConfig: the validation's distributions, M trials, all
-    perturbed, `eval_seed` (None: the validation's seed + 1), which must differ from the validation's."""
+    """The held-out draws' ValidationConfig (`sim.batch.heldout_config`) for a batch's validation
+    settings; `eval_seed` None: the validation's seed + 1."""
+    from opgrasp.sim.batch import heldout_config as config
     from opgrasp.sim.validate import ValidationConfig
     base = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in validation.items()})
-    seed = int(base.seed) + 1 if eval_seed is None else int(eval_seed)
-    if seed == int(base.seed):
-        raise OpgraspError(f"--eval-seed {seed} is the validation's seed: the held-out draws would repeat "
-                           "the validation's; pass another seed")
-    if int(m) < 1:
-        raise OpgraspError(f"-m must be an integer >= 1 (held-out perturbations per grasp), got {m}")
-    return dataclasses.replace(base, trials=int(m), seed=seed, nominal="off")
-
-
-def heldout_lifted(scene, grasps, config) -> np.ndarray:
-    """(len(grasps), M) bool: each grasp under the M perturbations of `config` (one rollout batch)."""
-    from opgrasp.sim.rollout import run_trials
-    from opgrasp.sim.validate import draw_perturbations, perturbed_poses
-    k, m = len(grasps), int(config.trials)
-    if k == 0:
-        return np.zeros((0, m), bool)
-    pert = draw_perturbations(config, float(scene.physics.friction[0]))
-    flat = perturbed_poses(np.asarray(grasps.poses, float), pert).reshape(k * m, 4, 4)
-    res = run_trials(scene, flat, friction=np.tile(pert.friction, k), mass_scale=np.tile(pert.mass_scale, k),
-                     openings=np.repeat(np.asarray(grasps.openings, float), m), threads=config.threads)
-    return np.array([r["outcome"] == "lifted" for r in res]).reshape(k, m)
+    return config(m, int(base.seed) + 1 if eval_seed is None else int(eval_seed), base)
 
 
 def order_scores(lifted: np.ndarray, order: np.ndarray, top: int = 10) -> dict:
@@ -70,16 +51,31 @@ def order_scores(lifted: np.ndarray, order: np.ndarray, top: int = 10) -> dict:
     return {"top1": float(lifted[head[0]].mean()), "top10": float(lifted[head].mean())}
 
 
+def _unchecked_grasps(rows: list[dict]):
+    """A grasp file's rows as a GraspSet without the reader's checks: the batch simulated the
+    planner's grasps in memory, and some files hold rows the reader refuses (measured: a width of
+    -1.5 mm in everyday espresso_cup, a planner bug), which must not drop the object here."""
+    from opgrasp.planner.grasps import GraspSet
+    if not rows:
+        return GraspSet.empty()
+    return GraspSet(poses=[r["pose"] for r in rows], widths=[r["width"] for r in rows],
+                    contact_areas=[r.get("contact_areas", [r["contact_area"]] * 2) for r in rows],
+                    scores=[r.get("score", 0.0) for r in rows], shapes=[r.get("shape", "other") for r in rows],
+                    accepted=[r.get("accepted", True) for r in rows], reasons=[r.get("reason", "") for r in rows],
+                    openings=[r.get("opening", np.inf) for r in rows])
+
+
 def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
     """One object of a validated batch folder: its three top-10 orders scored on held-out trials."""
-    from opgrasp.planner.grasps import read_grasp_file
     from opgrasp.planner.gripper import gripper_from_dict
     from opgrasp.planner.objects import resolve_object
     from opgrasp.sim import resolve
+    from opgrasp.sim.batch import heldout_lifted
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
     from opgrasp.sim.validate import ValidationConfig, validate
 
-    data, grasps = read_grasp_file(folder / f"{name}.grasps.json")
+    data = json.loads((folder / f"{name}.grasps.json").read_text())
+    grasps = _unchecked_grasps(data["grasps"])
     settings = json.loads((folder / f"{name}.results.json").read_text())["batch"]["settings"]
     if not settings.get("validate"):
         raise OpgraspError(f"{folder} was run without validation; run 'opgrasp batch ... --validate 20'")

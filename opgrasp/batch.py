@@ -121,7 +121,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    sample: int | None = None, seed: int = 0, gripper: str = "plate",
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
                    validate_trials: int = 8, validate_max: int | None = None,
-                   validate_nominal: str = "gate") -> dict:
+                   validate_nominal: str = "gate", eval_perturbations: int | None = None,
+                   eval_seed: int | None = None) -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -157,7 +158,33 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                               nominal=validate_nominal,
                               **({} if validate_max is None else {"max_candidates": int(validate_max)}))
         out["validate"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(vc).items()}
+    if eval_perturbations:   # held-out evaluation: the simulated head under M fresh perturbations (issue 9)
+        from opgrasp.sim.batch import heldout_config
+        from opgrasp.sim.validate import ValidationConfig
+        base = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in out["validate"].items()}) \
+            if validate else None
+        hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base)
+        out["heldout"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(hc).items()
+                          if k in HELDOUT_KEYS}
     return out
+
+
+HELDOUT_KEYS = ("trials", "seed", "nominal", "position_sigma", "rotation_sigma", "friction_range",
+                "mass_scale_range", "threads")    # the ValidationConfig fields the held-out draws use
+
+
+def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
+    """The simulated head's held-out evaluation: (row fields, the results file's `heldout` block).
+    heldout_top1: share of its M trials the first grasp lifted; heldout_top10: over the first
+    min(10, top) grasps x M."""
+    from opgrasp.sim.batch import heldout_lifted
+    from opgrasp.sim.validate import ValidationConfig
+    cfg = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings["heldout"].items()})
+    head = np.asarray(index[:TOP_K], int)
+    lifted = heldout_lifted(scene, grasps.subset(head), cfg)
+    row = {"heldout_top1": float(lifted[0].mean()) if len(head) and head[0] == 0 else None,
+           "heldout_top10": float(lifted.mean()) if len(head) else None, "heldout_trials": int(lifted.size)}
+    return row, {"config": settings["heldout"], "index": head.tolist(), "lifted": lifted.sum(axis=1).tolist()}
 
 
 def planner_config(planner: str, *, seed: int, support: bool):
@@ -236,6 +263,14 @@ def compute_object(name: str, obj, settings: dict) -> dict:
             trials = simulate(grasps.subset(index), obj, gripper, physics, protocol=settings["protocol"])
         except Exception as exc:   # noqa: BLE001
             error = _message(exc)
+    heldout, heldout_block = {}, None
+    if settings.get("heldout") and len(index) and error is None:
+        from opgrasp.sim.rollout import build_rollout_scene
+        try:
+            scene = build_rollout_scene(obj, gripper, physics, settings["protocol"])
+            heldout, heldout_block = heldout_row(scene, grasps, index, settings)
+        except Exception as exc:   # noqa: BLE001
+            error = _message(exc)
     if error:
         grasp_file["error"] = error
     sim_seconds = time.perf_counter() - t1
@@ -245,9 +280,12 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     if validate_seconds is not None:
         row["validate_seconds"] = validate_seconds
         row.update(validated)
+    row.update(heldout)
     results = {**results_dict(f"{name}.grasps.json", settings["protocol"], settings["top"], obj, gripper, physics,
                               trials, sim_seconds, 1),
                "batch": {"settings": settings, "sampling": config_to_dict(sampling), "row": row}}
+    if heldout_block is not None:
+        results["heldout"] = heldout_block
     return {"grasps": grasp_file, "results": results, "row": row}
 
 
@@ -404,7 +442,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               workers: int = 1, seed: int = 0, sample: int | None = None, support: bool | None = None,
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
-              validate_nominal: str = "gate") -> dict:
+              validate_nominal: str = "gate", eval_perturbations: int | None = None,
+              eval_seed: int | None = None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -422,6 +461,10 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         simulate in the validated order (sim/validate.py); None: the planner's order; further chunks
         of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass;
         `validate_nominal` gate / count / off: ValidationConfig.nominal
+    eval_perturbations : M; also run the simulated top 10 under M fresh perturbations (the
+        validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
+        differ from the validation's seed): rows gain heldout_top1 / heldout_top10, an out-of-sample
+        measure where the evaluation trial is validation's own unperturbed trial. None: off.
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
@@ -430,7 +473,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed,
                               support=support, scale=scale, gripper=gripper, validate=validate,
                               validate_trials=validate_trials, validate_max=validate_max,
-                              validate_nominal=validate_nominal)
+                              validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
+                              eval_seed=eval_seed)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:
@@ -533,6 +577,9 @@ def summarize_batch(rows: list[dict], settings: dict) -> dict:
                "simulated": int(sum(r["simulated"] for r in rows)),
                "plan_seconds": round(sum(r["plan_seconds"] for r in rows), 3),
                "sim_seconds": round(sum(r["sim_seconds"] for r in rows), 3)}
+    if settings.get("heldout"):   # as top1 / top10: top-1 over all objects (none: 0), top-10 over those with grasps
+        overall["heldout_top1"] = _mean([r.get("heldout_top1") or 0.0 for r in rows if r["top1"] is not None])
+        overall["heldout_top10"] = _mean([r.get("heldout_top10") for r in with_grasps])
     return {"format": SUMMARY_FORMAT, "settings": settings, "objects": rows, "overall": overall}
 
 
@@ -569,6 +616,11 @@ def summary_table(summary: dict) -> str:
             "from the sample where one was drawn); overall rates are means over objects with grasps, except "
             "top-1 (over all objects) and pooled (over all grasps). plan s: the planner from the oriented cloud "
             "to ranked grasps; sim s: scene build (convex decomposition, cached on disk) and trials.")
+    if s.get("heldout"):
+        h = s["heldout"]
+        note += (f"\n\nHeld-out ({h['trials']} fresh perturbations per grasp, seed {h['seed']}, all perturbed): "
+                 f"top-1 {_pct(o.get('heldout_top1'))} (over all objects), top-10 {_pct(o.get('heldout_top10'))} "
+                 "(over objects with grasps).")
     return "\n".join(lines) + "\n\n" + note + "\n"
 
 

@@ -573,7 +573,8 @@ def cmd_batch(args) -> int:
                             sample=args.sample, support=args.support, scale=args.scale, use_ray=args.ray,
                             progress=bar, gripper=args.gripper, validate=args.validate,
                             validate_trials=args.validate_trials, validate_max=args.validate_max,
-                            validate_nominal=args.validate_nominal)
+                            validate_nominal=args.validate_nominal, eval_perturbations=args.eval_perturbations,
+                            eval_seed=args.eval_seed)
     finally:
         bar.close()
     print(summary_table(summary))
@@ -723,6 +724,10 @@ def _flags_batch(p):
     p.add_argument("--seed", type=int, default=0, help="random seed for sampling, planning and grasp samples")
     _add_gripper(p)
     validation_flags(p, default=20)
+    p.add_argument("--eval-perturbations", type=_positive_int, metavar="M", default=None,
+                   help="also run the simulated top 10 under M fresh perturbations (out-of-sample; default off)")
+    p.add_argument("--eval-seed", type=int, metavar="S", default=None,
+                   help="seed of those perturbations (default: --seed + 1; must differ from the validation's)")
 
 
 def _flags_compare(p):

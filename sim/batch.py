@@ -154,3 +154,34 @@ def simulate(grasps, obj, gripper, physics: PhysicsConfig | None = None, protoco
                 if progress:
                     progress(len(done))
     return [{"index": i, **res} for i, res in enumerate(results)]
+
+
+# --------------------------------------------------------------- held-out evaluation (issue 9)
+def heldout_config(m: int, seed: int, base=None):
+    """The ValidationConfig of M held-out perturbations: `base`'s distributions (None: the
+    defaults), all M perturbed (nominal off), drawn from `seed`, which must differ from `base`'s
+    seed (the validation's), so no held-out trial repeats a validation trial."""
+    import dataclasses
+
+    from .validate import ValidationConfig
+    if int(m) != m or m < 1:
+        raise OpgraspError(f"--eval-perturbations must be an integer >= 1, got {m}")
+    if base is not None and int(seed) == int(base.seed):
+        raise OpgraspError(f"--eval-seed {seed} is the validation's seed: the held-out draws would repeat "
+                           "the validation's; pass another seed")
+    return dataclasses.replace(base or ValidationConfig(), trials=int(m), seed=int(seed), nominal="off")
+
+
+def heldout_lifted(scene, grasps, config) -> np.ndarray:
+    """(len(grasps), M) bool: each grasp under the M perturbations of `config` (the same M draws
+    for every grasp), as one `mujoco.rollout` batch on `scene` (`rollout.build_rollout_scene`)."""
+    from .rollout import run_trials
+    from .validate import draw_perturbations, perturbed_poses
+    k, m = len(grasps), int(config.trials)
+    if k == 0:
+        return np.zeros((0, m), bool)
+    pert = draw_perturbations(config)
+    flat = perturbed_poses(np.asarray(grasps.poses, float), pert).reshape(k * m, 4, 4)
+    res = run_trials(scene, flat, friction=np.tile(pert.friction, k), mass_scale=np.tile(pert.mass_scale, k),
+                     openings=np.repeat(np.asarray(grasps.openings, float), m), threads=config.threads)
+    return np.array([r["outcome"] == "lifted" for r in res]).reshape(k, m)

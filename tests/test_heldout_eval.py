@@ -6,7 +6,8 @@ import pytest
 
 from opgrasp.batch import run_batch
 from opgrasp.errors import OpgraspError
-from opgrasp.experiments.heldout_eval import heldout_config, heldout_lifted, order_scores, run
+from opgrasp.experiments.heldout_eval import heldout_config, order_scores, run
+from opgrasp.sim.batch import heldout_lifted
 from opgrasp.planner.gripper import load_gripper
 from opgrasp.sim import resolve
 from opgrasp.sim.rollout import build_rollout_scene
@@ -26,7 +27,7 @@ def test_heldout_draws_differ_from_the_validation_and_its_seed_is_refused():
     assert np.abs(held.position[0]).max() > 0                                      # trial 0 perturbed too
     with pytest.raises(OpgraspError, match="validation's seed"):
         heldout_config(VALIDATION, 8, 0)
-    with pytest.raises(OpgraspError, match="-m must be"):
+    with pytest.raises(OpgraspError, match="eval-perturbations must be"):
         heldout_config(VALIDATION, 0, 5)
 
 
@@ -63,3 +64,23 @@ def test_results_file_records_m_seed_and_the_three_orders(tmp_path):
     for label in ("planner", "gate", "off"):
         assert 0 <= box[label]["top1"] <= 1 and box[label]["top1"] * 3 == pytest.approx(round(box[label]["top1"] * 3))
     assert res["pooled"]["covered"] == 1
+
+
+def test_batch_eval_perturbations_records_m_seed_and_matches_the_experiment(tmp_path):
+    from opgrasp.cli import main
+    out = tmp_path / "b"
+    assert main(["batch", "builtin:box", "-o", str(out), "--top", "2", "--validate", "2", "--validate-max", "2",
+                 "--eval-perturbations", "3", "--eval-seed", "11"]) == 0
+    res = json.loads((out / "box.results.json").read_text())
+    assert res["batch"]["settings"]["heldout"]["trials"] == 3 and res["heldout"]["config"]["seed"] == 11
+    row = res["batch"]["row"]
+    assert row["heldout_trials"] == 6 and res["heldout"]["index"] == [0, 1]
+    assert row["heldout_top1"] == pytest.approx(res["heldout"]["lifted"][0] / 3)
+    assert row["heldout_top10"] == pytest.approx(sum(res["heldout"]["lifted"]) / 6)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["overall"]["heldout_top10"] == pytest.approx(row["heldout_top10"])
+    exp = run(out, tmp_path / "h.json", 3, 11)["objects"][0]["gate"]          # same grasps, same draws
+    assert (exp["top1"], exp["top10"]) == pytest.approx((row["heldout_top1"], row["heldout_top10"]))
+    assert main(["batch", "builtin:box", "-o", str(tmp_path / "c"), "--eval-perturbations", "3",
+                 "--eval-seed", "0"]) == 2                                   # the validation's seed
+    assert not (tmp_path / "c" / "summary.json").exists()
