@@ -167,14 +167,32 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def object_table(result: dict) -> str:
+    """Per object: held-out top-1 / top-10 of each order (and the unperturbed top-10 of each)."""
+    def cell(r, label):
+        h = r[label]
+        return f"{100 * h['top1']:.0f} / {100 * h['top10']:.0f} % ({100 * h['unperturbed']['top10']:.0f} %)"
+    lines = ["| object | candidates | planner | gate | off |", "| --- | ---: | ---: | ---: | ---: |"]
+    for r in result["objects"]:
+        cells = [cell(r, x) if r.get(x) else "–" for x in ORDERS]
+        lines.append(f"| {r['name']} | {r['candidates']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("folder", type=Path, help="a batch folder made with --validate")
-    p.add_argument("-o", "--out", type=Path, required=True)
+    p.add_argument("folder", type=Path, nargs="?", help="a batch folder made with --validate")
+    p.add_argument("-o", "--out", type=Path)
+    p.add_argument("--table", type=Path, help="print the tables of a finished OUT.json and stop")
     p.add_argument("-m", type=int, default=8, help="held-out perturbations per evaluated grasp")
     p.add_argument("--eval-seed", type=int, help="seed of the held-out draws (default: validation seed + 1)")
     p.add_argument("--only", help="comma-separated object names")
     args = p.parse_args(argv)
+    if args.table:
+        result = json.loads(args.table.read_text())
+        return print(table(result) + "\n\n" + object_table(result))
+    if args.folder is None or args.out is None:
+        p.error("FOLDER and -o OUT are needed (or --table OUT.json)")
     result = run(args.folder, args.out, args.m, args.eval_seed, args.only.split(",") if args.only else None)
     print(table(result))
 
