@@ -65,10 +65,20 @@ def _unchecked_grasps(rows: list[dict]):
                     openings=[r.get("opening", np.inf) for r in rows])
 
 
+def _object(info: dict, name: str, folder: Path):
+    """The object as the batch loaded it: through its folder's objects.json index where it has one
+    (scale, density and the convex collision hulls: random_urdfs), else by the grasp file's entry."""
+    from opgrasp.batch import INDEX_FILE, _index_entries, load_indexed
+    from opgrasp.planner.objects import resolve_object
+    index = Path(info.get("source", "")).parent / INDEX_FILE
+    if index.is_file() and name in _index_entries(index):
+        return load_indexed(index, name)
+    return resolve_object(info, base=folder)
+
+
 def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
     """One object of a validated batch folder: its three top-10 orders scored on held-out trials."""
     from opgrasp.planner.gripper import gripper_from_dict
-    from opgrasp.planner.objects import resolve_object
     from opgrasp.sim import resolve
     from opgrasp.sim.batch import heldout_lifted
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
@@ -90,7 +100,7 @@ def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
     top = int(settings["top"] or 10)
     planned_rank = np.array([g["planned_rank"] for g in data["grasps"]], int)
     planned = grasps.subset(np.argsort(planned_rank))                # the planner's order
-    obj = resolve_object(data["object"], base=folder)
+    obj = _object(data["object"], name, folder)
     gripper = gripper_from_dict(data["gripper"])
     physics = resolve(None, gripper)
     vcfg = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings["validate"].items()})
