@@ -122,7 +122,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    sample: int | None = None, seed: int = 0, gripper: str = "plate",
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
                    validate_trials: int = 8, validate_max: int | None = None,
-                   validate_nominal: str = "gate", preset: str = "everyday") -> dict:
+                   validate_nominal: str = "gate", eval_perturbations: int | None = None,
+                   eval_seed: int | None = None, preset: str = "everyday") -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -149,7 +150,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         raise OpgraspError(f"--scale must be a finite number > 0, got {scale}")
     support = protocol == "table" if support is None else bool(support)
     config = planner_config(planner, seed=int(seed), support=support, preset=preset)
-    out = {"planner": planner, "preset": preset if planner == "paper" else None, "protocol": protocol, "top": top, "sample": sample, "seed": int(seed),
+    out = {"planner": planner, "preset": preset if planner == "paper" else None, "protocol": protocol,
+           "top": top, "sample": sample, "seed": int(seed),
            "gripper": gripper, "support": support, "scale": scale,
            "sampling": {**config_to_dict(SamplingConfig()), "points_count": None},
            "planner_config": config_to_dict(config),
@@ -160,7 +162,33 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                               nominal=validate_nominal,
                               **({} if validate_max is None else {"max_candidates": int(validate_max)}))
         out["validate"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(vc).items()}
+    if eval_perturbations:   # held-out evaluation: the simulated head under M fresh perturbations (issue 9)
+        from opgrasp.sim.batch import heldout_config
+        from opgrasp.sim.validate import ValidationConfig
+        base = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in out["validate"].items()}) \
+            if validate else None
+        hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base)
+        out["heldout"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(hc).items()
+                          if k in HELDOUT_KEYS}
     return out
+
+
+HELDOUT_KEYS = ("trials", "seed", "nominal", "position_sigma", "rotation_sigma", "friction_range",
+                "mass_scale_range", "threads")    # the ValidationConfig fields the held-out draws use
+
+
+def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
+    """The simulated head's held-out evaluation: (row fields, the results file's `heldout` block).
+    heldout_top1: share of its M trials the first grasp lifted; heldout_top10: over the first
+    min(10, top) grasps x M."""
+    from opgrasp.sim.batch import heldout_lifted
+    from opgrasp.sim.validate import ValidationConfig
+    cfg = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings["heldout"].items()})
+    head = np.asarray(index[:TOP_K], int)
+    lifted = heldout_lifted(scene, grasps.subset(head), cfg)
+    row = {"heldout_top1": float(lifted[0].mean()) if len(head) and head[0] == 0 else None,
+           "heldout_top10": float(lifted.mean()) if len(head) else None, "heldout_trials": int(lifted.size)}
+    return row, {"config": settings["heldout"], "index": head.tolist(), "lifted": lifted.sum(axis=1).tolist()}
 
 
 def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday"):
@@ -242,6 +270,14 @@ def compute_object(name: str, obj, settings: dict) -> dict:
             trials = simulate(grasps.subset(index), obj, gripper, physics, protocol=settings["protocol"])
         except Exception as exc:   # noqa: BLE001
             error = _message(exc)
+    heldout, heldout_block = {}, None
+    if settings.get("heldout") and len(index) and error is None:
+        from opgrasp.sim.rollout import build_rollout_scene
+        try:
+            scene = build_rollout_scene(obj, gripper, physics, settings["protocol"])
+            heldout, heldout_block = heldout_row(scene, grasps, index, settings)
+        except Exception as exc:   # noqa: BLE001
+            error = _message(exc)
     if error:
         grasp_file["error"] = error
     sim_seconds = time.perf_counter() - t1
@@ -251,9 +287,12 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     if validate_seconds is not None:
         row["validate_seconds"] = validate_seconds
         row.update(validated)
+    row.update(heldout)
     results = {**results_dict(f"{name}.grasps.json", settings["protocol"], settings["top"], obj, gripper, physics,
                               trials, sim_seconds, 1),
                "batch": {"settings": settings, "sampling": config_to_dict(sampling), "row": row}}
+    if heldout_block is not None:
+        results["heldout"] = heldout_block
     return {"grasps": grasp_file, "results": results, "row": row}
 
 
@@ -410,7 +449,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               workers: int = 1, seed: int = 0, sample: int | None = None, support: bool | None = None,
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
-              validate_nominal: str = "gate", preset: str = "everyday") -> dict:
+              validate_nominal: str = "gate", eval_perturbations: int | None = None,
+              eval_seed: int | None = None, preset: str = "everyday") -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -429,6 +469,10 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass;
         `validate_nominal` gate / count / off: ValidationConfig.nominal
     preset : the paper planner's PlannerConfig: everyday (default) or paper (PlannerConfig.paper())
+    eval_perturbations : M; also run the simulated top 10 under M fresh perturbations (the
+        validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
+        differ from the validation's seed): rows gain heldout_top1 / heldout_top10, an out-of-sample
+        measure where the evaluation trial is validation's own unperturbed trial. None: off.
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
@@ -437,7 +481,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     settings = batch_settings(planner=planner, protocol=protocol, top=top, sample=sample, seed=seed,
                               support=support, scale=scale, gripper=gripper, validate=validate,
                               validate_trials=validate_trials, validate_max=validate_max,
-                              validate_nominal=validate_nominal, preset=preset)
+                              validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
+                              eval_seed=eval_seed, preset=preset)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:
@@ -540,6 +585,9 @@ def summarize_batch(rows: list[dict], settings: dict) -> dict:
                "simulated": int(sum(r["simulated"] for r in rows)),
                "plan_seconds": round(sum(r["plan_seconds"] for r in rows), 3),
                "sim_seconds": round(sum(r["sim_seconds"] for r in rows), 3)}
+    if settings.get("heldout"):   # as top1 / top10: top-1 over all objects (none: 0), top-10 over those with grasps
+        overall["heldout_top1"] = _mean([r.get("heldout_top1") or 0.0 for r in rows if r["top1"] is not None])
+        overall["heldout_top10"] = _mean([r.get("heldout_top10") for r in with_grasps])
     return {"format": SUMMARY_FORMAT, "settings": settings, "objects": rows, "overall": overall}
 
 
@@ -576,6 +624,11 @@ def summary_table(summary: dict) -> str:
             "from the sample where one was drawn); overall rates are means over objects with grasps, except "
             "top-1 (over all objects) and pooled (over all grasps). plan s: the planner from the oriented cloud "
             "to ranked grasps; sim s: scene build (convex decomposition, cached on disk) and trials.")
+    if s.get("heldout"):
+        h = s["heldout"]
+        note += (f"\n\nHeld-out ({h['trials']} fresh perturbations per grasp, seed {h['seed']}, all perturbed): "
+                 f"top-1 {_pct(o.get('heldout_top1'))} (over all objects), top-10 {_pct(o.get('heldout_top10'))} "
+                 "(over objects with grasps).")
     return "\n".join(lines) + "\n\n" + note + "\n"
 
 
