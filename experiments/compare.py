@@ -34,12 +34,13 @@ def compare_objects(objects: str = "everyday", *, quick: bool = False) -> list[t
 def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample: int | None = None,
                 quick: bool = False, workers: int = 1, seed: int = 0, support: bool = True, use_ray=None,
                 progress=None, gripper: str = "plate", validate: int | None = None,
-                validate_trials: int = 8) -> dict:
+                validate_trials: int = 8, preset: str = "everyday") -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
     plus a seeded sample of QUICK_SAMPLE of the rest); else the best `top` plus `sample` of the rest.
     support : both planners know the table at z = 0 (False: neither does).
+    preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has none.
     """
     refs = objects if isinstance(objects, list) else compare_objects(str(objects), quick=quick)
     if quick and sample is None:
@@ -48,7 +49,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     summaries = {p: run_batch(refs, out_dir / p, planner=p, protocol="table", top=None if sample is None else top,
                               sample=sample, workers=workers, seed=seed, support=support, use_ray=use_ray,
                               progress=progress, gripper=gripper, validate=validate,
-                              validate_trials=validate_trials)
+                              validate_trials=validate_trials, preset=preset)
                  for p in PLANNERS}
     result = join(summaries)
     write_compare(out_dir, result)

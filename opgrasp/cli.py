@@ -595,7 +595,7 @@ def cmd_compare(args) -> int:
         result = run_compare(refs, args.output, top=args.top, sample=args.sample if args.sample is not None else
                              (QUICK_SAMPLE if args.quick else None), workers=args.workers, seed=args.seed,
                              support=args.support, use_ray=args.ray, progress=bar, gripper=args.gripper,
-                             validate=args.validate, validate_trials=args.validate_trials)
+                             validate=args.validate, validate_trials=args.validate_trials, preset=args.preset)
     finally:
         bar.close()
     print(compare_markdown(result, figure=None).split("## Per object")[0].rstrip())
@@ -747,6 +747,8 @@ def _flags_compare(p):
     p.add_argument("--no-support", dest="support", action="store_false",
                    help="neither planner is told about the table (default: both avoid it)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", choices=("everyday", "paper"), default="everyday",
+                   help="the paper planner's settings: everyday (default) or paper (the paper's pipeline exactly)")
     _add_gripper(p)
     validation_flags(p, default=20, adaptive=False)   # compare passes K and N on
 

@@ -283,3 +283,14 @@ def test_batch_preset_paper_is_the_papers_planner_and_is_recorded(tmp_path, caps
     assert "preset paper" in (tmp_path / "paper" / "summary.md").read_text()
     with pytest.raises(OpgraspError, match="preset 'fast' unknown; use one of everyday, paper"):
         run_batch(["everyday:hex_bar"], tmp_path / "bad", preset="fast")
+
+
+def test_compare_passes_the_preset_to_the_paper_planner_only(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "everyday:hex_bar", "-o", str(out), "--top", "1", "--sample", "0", "--preset", "paper",
+                 "--validate", "1", "--validate-trials", "1"]) == 0
+    paper = json.loads((out / "paper" / "summary.json").read_text())["settings"]
+    base = json.loads((out / "antipodal" / "summary.json").read_text())["settings"]
+    assert paper["preset"] == "paper" and paper["planner_config"]["pregrasp_margin"] is None
+    assert base["preset"] is None
+    assert json.loads((out / "paper" / "summary.json").read_text())["overall"]["candidates"] == 0   # fully open
