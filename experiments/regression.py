@@ -78,7 +78,7 @@ def regression_rates(seed: int = 0, workers: int = 1, objects: tuple | None = No
                                                             workers=workers))
     for name in EVERYDAY if objects is None else [o for o in objects if o in EVERYDAY]:
         obj = load_everyday(name)
-        job = plan(mesh=obj.source, seed=seed, support_below=True)
+        job = plan(obj, seed=seed, support_below=True)   # at its real mass, as users plan it
         trials = simulate(select_top(job, obj, TOP, "table", workers, validated=True), obj, job.gripper, protocol="table",
                           workers=workers)
         out[f"everyday/{name}/table/top10"] = _rate(trials)
