@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from opgrasp.errors import OpgraspError
+from opgrasp.planner.config import config_from_dict, config_to_dict
 
 ORDERS = ("planner", "gate", "off")
 
@@ -39,7 +40,7 @@ def heldout_config(validation: dict, m: int, eval_seed: int | None):
     settings; `eval_seed` None: the validation's seed + 1."""
     from opgrasp.sim.batch import heldout_config as config
     from opgrasp.sim.validate import ValidationConfig
-    base = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in validation.items()})
+    base = config_from_dict(ValidationConfig, validation)
     return config(m, int(base.seed) + 1 if eval_seed is None else int(eval_seed), base)
 
 
@@ -49,20 +50,6 @@ def order_scores(lifted: np.ndarray, order: np.ndarray, top: int = 10) -> dict:
     if len(head) == 0:
         return {"top1": None, "top10": None}
     return {"top1": float(lifted[head[0]].mean()), "top10": float(lifted[head].mean())}
-
-
-def _unchecked_grasps(rows: list[dict]):
-    """A grasp file's rows as a GraspSet without the reader's checks: the batch simulated the
-    planner's grasps in memory, and some files hold rows the reader refuses (measured: a width of
-    -1.5 mm in everyday espresso_cup, a planner bug), which must not drop the object here."""
-    from opgrasp.planner.grasps import GraspSet
-    if not rows:
-        return GraspSet.empty()
-    return GraspSet(poses=[r["pose"] for r in rows], widths=[r["width"] for r in rows],
-                    contact_areas=[r.get("contact_areas", [r["contact_area"]] * 2) for r in rows],
-                    scores=[r.get("score", 0.0) for r in rows], shapes=[r.get("shape", "other") for r in rows],
-                    accepted=[r.get("accepted", True) for r in rows], reasons=[r.get("reason", "") for r in rows],
-                    openings=[r.get("opening", np.inf) for r in rows])
 
 
 def _object(info: dict, name: str, folder: Path):
@@ -78,14 +65,14 @@ def _object(info: dict, name: str, folder: Path):
 
 def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
     """One object of a validated batch folder: its three top-10 orders scored on held-out trials."""
+    from opgrasp.planner.grasps import read_grasp_file
     from opgrasp.planner.gripper import gripper_from_dict
     from opgrasp.sim import resolve
     from opgrasp.sim.batch import heldout_lifted
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
     from opgrasp.sim.validate import ValidationConfig, validate
 
-    data = json.loads((folder / f"{name}.grasps.json").read_text())
-    grasps = _unchecked_grasps(data["grasps"])
+    data, grasps = read_grasp_file(folder / f"{name}.grasps.json")
     settings = json.loads((folder / f"{name}.results.json").read_text())["batch"]["settings"]
     if not settings.get("validate"):
         raise OpgraspError(f"{folder} was run without validation; run 'opgrasp batch ... --validate 20'")
@@ -103,7 +90,7 @@ def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
     obj = _object(data["object"], name, folder)
     gripper = gripper_from_dict(data["gripper"])
     physics = resolve(None, gripper)
-    vcfg = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings["validate"].items()})
+    vcfg = config_from_dict(ValidationConfig, settings["validate"])
     off = validate(planned, obj, gripper, dataclasses.replace(vcfg, nominal="off"), physics=physics,
                    protocol=settings["protocol"])
     orders = {"planner": np.arange(len(planned)), "gate": planned_rank, "off": off.order}
@@ -156,7 +143,7 @@ def run(folder: Path, out: Path, m: int, eval_seed: int | None, only=None) -> di
               "eval_seed": None if config is None else int(config.seed),
               "validation_seed": validation.get("seed"),
               "heldout_config": None if config is None else
-              {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
+              config_to_dict(config),
               "pooled": pooled(rows), "objects": rows,
               "wall_seconds": round(time.perf_counter() - t0, 1),
               "load_start": [round(x, 2) for x in load0], "load_end": [round(x, 2) for x in os.getloadavg()],

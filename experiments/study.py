@@ -36,6 +36,7 @@ from scipy.spatial import ConvexHull, QhullError
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
 from opgrasp.experiments.heldout import analyse_heldout, render_heldout
+from opgrasp.planner.config import config_from_dict, config_to_dict
 
 DEG = math.pi / 180.0
 GRAVITY = 9.81
@@ -517,7 +518,7 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
     analysis = analyse(cols, regimes, cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     report = {"format": "opgrasp.study/1", "quick": quick, "machine": machine_info(),
-              "config": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()},
+              "config": config_to_dict(cfg),
               "objects": {o["object"]: {"set": o["set"], "mass_kg": o["mass"], "poses": len(o["poses"]),
                                         "shifted": o["source"].count("shifted")} for o in objects},
               "skipped_no_pose": skipped, "trials": len(cols["outcome"]), **analysis}
@@ -549,7 +550,7 @@ def reanalyse(out_dir: Path) -> dict:
     report = json.loads((out_dir / "study.json").read_text())
     cols = _read_trials(out_dir / TRIALS_FILE)
     c = report["config"]
-    cfg = StudyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in c.items()})
+    cfg = config_from_dict(StudyConfig, c)
     report.update(analyse(cols, cfg.regimes(), cfg))
     report["findings"] = findings(report)
     report["heldout"] = analyse_heldout(cols, report, cfg)

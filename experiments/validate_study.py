@@ -23,8 +23,9 @@ def study_object(name, obj, settings, k_max: int, n: int) -> dict:
     from opgrasp.planner.gripper import load_gripper
     from opgrasp.planner.pipeline import plan
     from opgrasp.sim import resolve
+    from opgrasp.sim.batch import perturbed_outcomes
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
-    from opgrasp.sim.validate import ValidationConfig, draw_perturbations, perturbed_poses
+    from opgrasp.sim.validate import ValidationConfig
 
     gripper = load_gripper(settings["gripper"])
     seed = settings["seed"]
@@ -42,12 +43,10 @@ def study_object(name, obj, settings, k_max: int, n: int) -> dict:
         return row
     physics = resolve(None, gripper)
     scene = build_rollout_scene(obj, gripper, physics, "table")
-    poses = np.asarray(grasps.poses[:k], float)
-    row["nominal"] = [r["outcome"] for r in run_trials(scene, poses)]
-    pert = draw_perturbations(ValidationConfig(trials=n, seed=seed))
-    flat = perturbed_poses(poses, pert).reshape(k * n, 4, 4)
-    res = run_trials(scene, flat, friction=np.tile(pert.friction, k), mass_scale=np.tile(pert.mass_scale, k))
-    row["perturbed"] = np.array([r["outcome"] for r in res]).reshape(k, n).tolist()
+    head = grasps.subset(np.arange(k))
+    row["nominal"] = [r["outcome"] for r in run_trials(scene, np.asarray(head.poses, float), openings=head.openings)]
+    # all n perturbed (nominal off): the unperturbed trial is recorded above, on its own
+    row["perturbed"] = perturbed_outcomes(scene, head, ValidationConfig(trials=n, seed=seed, nominal="off")).tolist()
     row["seconds"] = round(time.perf_counter() - t0, 2)
     return row
 

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from opgrasp.errors import OpgraspError
+from opgrasp.planner.config import config_from_dict, config_to_dict
 from opgrasp.planner.objects import MESH_SUFFIXES
 
 PLANNERS = ("paper", "antipodal")
@@ -132,7 +133,7 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         the count actually used is in each object's grasp file and row (`points`).
     physics : the simulator's PhysicsConfig, so a physics change never reuses old trials.
     """
-    from opgrasp.planner.config import SamplingConfig, config_to_dict
+    from opgrasp.planner.config import SamplingConfig
     from opgrasp.planner.gripper import load_gripper
     from opgrasp.sim.config import PROTOCOLS, physics_dict, resolve
 
@@ -161,15 +162,13 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
                               nominal=validate_nominal,
                               **({} if validate_max is None else {"max_candidates": int(validate_max)}))
-        out["validate"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(vc).items()}
+        out["validate"] = config_to_dict(vc)
     if eval_perturbations:   # held-out evaluation: the simulated head under M fresh perturbations (issue 9)
         from opgrasp.sim.batch import heldout_config
         from opgrasp.sim.validate import ValidationConfig
-        base = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in out["validate"].items()}) \
-            if validate else None
+        base = config_from_dict(ValidationConfig, out["validate"]) if validate else None
         hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base)
-        out["heldout"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(hc).items()
-                          if k in HELDOUT_KEYS}
+        out["heldout"] = {k: v for k, v in config_to_dict(hc).items() if k in HELDOUT_KEYS}
     return out
 
 
@@ -183,7 +182,7 @@ def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
     min(10, top) grasps x M."""
     from opgrasp.sim.batch import heldout_lifted
     from opgrasp.sim.validate import ValidationConfig
-    cfg = ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings["heldout"].items()})
+    cfg = config_from_dict(ValidationConfig, settings["heldout"])
     head = np.asarray(index[:TOP_K], int)
     lifted = heldout_lifted(scene, grasps.subset(head), cfg)
     row = {"heldout_top1": float(lifted[0].mean()) if len(head) and head[0] == 0 else None,
@@ -213,7 +212,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     """
     from opgrasp.planner.antipodal import plan_antipodal
     from opgrasp.planner.cloud import sample_cloud
-    from opgrasp.planner.config import SamplingConfig, config_to_dict
+    from opgrasp.planner.config import SamplingConfig
     from opgrasp.planner.grasps import GraspSet, grasp_file_dict
     from opgrasp.planner.gripper import load_gripper
     from opgrasp.planner.pipeline import plan
@@ -254,8 +253,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
         from opgrasp.sim.validate import ValidationConfig, annotate_grasp_file, reorder, validate
         tv = time.perf_counter()
         try:
-            val = validate(grasps, obj, gripper, ValidationConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                                                     for k, v in settings["validate"].items()}),
+            val = validate(grasps, obj, gripper, config_from_dict(ValidationConfig, settings["validate"]),
                            physics=physics, protocol=settings["protocol"])
             grasp_file, grasps = annotate_grasp_file(grasp_file, val), reorder(grasps, val)
             validated = {"validated": len(val.trials), "validate_trials": int(val.trials.sum())}

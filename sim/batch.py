@@ -172,16 +172,22 @@ def heldout_config(m: int, seed: int, base=None):
     return dataclasses.replace(base or ValidationConfig(), trials=int(m), seed=int(seed), nominal="off")
 
 
-def heldout_lifted(scene, grasps, config) -> np.ndarray:
-    """(len(grasps), M) bool: each grasp under the M perturbations of `config` (the same M draws
-    for every grasp), as one `mujoco.rollout` batch on `scene` (`rollout.build_rollout_scene`)."""
+def perturbed_outcomes(scene, grasps, config) -> np.ndarray:
+    """(len(grasps), N) outcome names: each grasp, at its pre-grasp opening, under the N
+    perturbations of `config` (the same N draws for every grasp), as one `mujoco.rollout` batch on
+    `scene` (`rollout.build_rollout_scene`)."""
     from .rollout import run_trials
     from .validate import draw_perturbations, perturbed_poses
     k, m = len(grasps), int(config.trials)
     if k == 0:
-        return np.zeros((0, m), bool)
+        return np.zeros((0, m), dtype="<U10")
     pert = draw_perturbations(config)
     flat = perturbed_poses(np.asarray(grasps.poses, float), pert).reshape(k * m, 4, 4)
     res = run_trials(scene, flat, friction=np.tile(pert.friction, k), mass_scale=np.tile(pert.mass_scale, k),
                      openings=np.repeat(np.asarray(grasps.openings, float), m), threads=config.threads)
-    return np.array([r["outcome"] == "lifted" for r in res]).reshape(k, m)
+    return np.array([r["outcome"] for r in res]).reshape(k, m)
+
+
+def heldout_lifted(scene, grasps, config) -> np.ndarray:
+    """(len(grasps), M) bool: which of `perturbed_outcomes` lifted."""
+    return perturbed_outcomes(scene, grasps, config) == "lifted"

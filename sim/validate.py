@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from opgrasp.errors import OpgraspError
+from opgrasp.planner.config import config_to_dict
 
 from .config import PROTOCOLS, PhysicsConfig, physics_dict, resolve
 from .outcome import OUTCOMES
@@ -170,7 +171,7 @@ class Validation:
 
     def to_dict(self) -> dict:
         """What the grasp file records about the validation (every number used)."""
-        cfg = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.config).items()}
+        cfg = config_to_dict(self.config)
         return {"config": cfg, "protocol": self.protocol, "physics": physics_dict(self.physics),
                 "perturbations": self.perturbations.to_dict(),
                 "pose_error_frame": "gripper", "mass_scale_distribution": "log-uniform",
