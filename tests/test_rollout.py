@@ -96,3 +96,25 @@ def test_warp_engine_gives_the_rollout_outcomes():
     assert [r["outcome"] for r in warp] == [r["outcome"] for r in fast] == ["lifted", "missed", "collision",
                                                                           "collision"]
     assert warp[0]["lift_m"] == pytest.approx(fast[0]["lift_m"], abs=1e-3)     # float32 vs float64
+
+
+@pytest.mark.slow
+def test_warp_engine_applies_openings_friction_and_mass_like_the_rollout():
+    """The planner's pre-grasp openings (width + 20 mm) and the validation perturbations reach the
+    Warp worlds as they reach the rollout's: the same outcomes, grasp for grasp."""
+    pytest.importorskip("mujoco_warp")
+    from opgrasp import plan
+    from opgrasp.sim.warp_batch import run_trials_warp
+    grasps = plan("box").grasps
+    assert np.all(np.isfinite(grasps.openings[:3]))
+    # the last trial comes in 30 mm narrower than the box: its pads land on the top face
+    poses = np.concatenate([grasps.poses[:3], [BOX_POSES[0], grasps.poses[0]]])
+    openings = np.concatenate([grasps.openings[:3], [np.inf, grasps.widths[0] - 0.03]])
+    friction, mass = np.array([1.0, 0.5, 0.8, 1.0, 1.0]), np.array([1.0, 2.0, 0.5, 1.0, 1.0])
+    scene = build_rollout_scene(load_builtin("box"), GRIPPER)
+    fast = run_trials(scene, poses, friction=friction, mass_scale=mass, openings=openings)
+    warp = run_trials_warp(scene, poses, friction=friction, mass_scale=mass, openings=openings)
+    assert [r["outcome"] for r in warp] == [r["outcome"] for r in fast]
+    assert fast[0]["outcome"] == "lifted" and fast[4]["outcome"] != "lifted"
+    for w, f in zip(warp, fast):       # the pads closed from the opening onto the same width
+        assert w["grip_width"] == pytest.approx(f["grip_width"], abs=1e-3)
