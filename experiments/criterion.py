@@ -86,13 +86,26 @@ def pull_ratio(mu, force, mass):
     return 2 * np.asarray(mu, float) * np.asarray(force, float) / (np.asarray(mass, float) * GRAVITY)
 
 
-def pose_ceiling_auc(pose_keys, positive) -> float | None:
-    """ROC AUC of each trial's pose success rate (in sample): what a predictor that knows only the
-    nominal pose could reach at best when the trials of one pose share their outcomes."""
+def pose_ceiling_auc(pose_keys, positive, leave_one_out: bool = False) -> float | None:
+    """ROC AUC of each trial's pose success rate: what a predictor that knows only the nominal
+    pose could reach when the trials of one pose share their outcomes. In sample (the trial's own
+    outcome counted in its score) this is optimistic; `leave_one_out` scores each trial by the
+    other trials of its pose only (trials alone in their pose are left out)."""
+    pose_keys, positive = np.asarray(pose_keys), np.asarray(positive, bool)
+    _, inverse = np.unique(pose_keys, return_inverse=True)
+    count, lifted = np.bincount(inverse)[inverse], np.bincount(inverse, positive)[inverse]
+    if not leave_one_out:
+        return roc_auc(lifted / count, positive)
+    keep = count > 1
+    return roc_auc(((lifted - positive) / np.maximum(count - 1, 1))[keep], positive[keep])
+
+
+def pose_agreement(pose_keys, positive) -> float:
+    """Fraction of poses whose trials all share one outcome."""
     pose_keys, positive = np.asarray(pose_keys), np.asarray(positive, bool)
     _, inverse = np.unique(pose_keys, return_inverse=True)
     rate = np.bincount(inverse, positive) / np.bincount(inverse)
-    return roc_auc(rate[inverse], positive)
+    return float(np.mean((rate == 0) | (rate == 1)))
 
 
 def leave_one_group_out(x, positive, groups, fit, predict) -> np.ndarray:

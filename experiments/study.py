@@ -46,6 +46,7 @@ HIGHER_IS_BETTER = {"area_cloud": 1.0, "area_mesh": 1.0, "com_distance": -1.0, "
                     "ferrari_canny": 1.0}
 SET_APART = ("collision", "unstable")
 QUICK_OBJECTS = ("box", "soda_can")
+GEOMETRY = ("tilt", "approach_up", "offset_y", "offset_z", "wedge", "skew", "couple", "span")   # pose_features
 TRIALS_FILE = "study_trials.json.gz"   # one row per trial, columnar; gzip: the full study is ~3.6 MB as text
 
 
@@ -130,10 +131,62 @@ def gravity_lever(pose, com) -> float:
     return float(abs(np.dot(np.cross(com - pose[:3, 3], (0.0, 0.0, 1.0)), pose[:3, 0])))
 
 
+def swing_angle(pose, com) -> float:
+    """rad, how far the object turns about the closing axis until its centre of mass hangs below
+    it: what a grasp that pivots on its pads (a point or edge contact, no torsion) turns by while
+    lifted; 0 when the centre of mass is already straight below the axis."""
+    x = pose[:3, 0]
+    arm = com - pose[:3, 3]
+    arm = arm - (arm @ x) * x
+    down = np.array([0.0, 0.0, -1.0]) + x[2] * x            # gravity across the axis
+    norm = np.linalg.norm(arm) * np.linalg.norm(down)
+    return float(np.arccos(np.clip(arm @ down / norm, -1.0, 1.0))) if norm > 1e-12 else 0.0
+
+
 def com_distance(pose, com) -> float:
     offset = com - pose[:3, 3]
     along = offset @ pose[:3, 0]
     return float(np.sqrt(max(offset @ offset - along * along, 0.0)))
+
+
+def pose_features(pose, points, normals, gripper, tolerance: float, com) -> dict:
+    """Regime-free geometry of one pose on the true surface (SI; experiments/heldout.py's model).
+
+    tilt: closing axis above the horizontal (rad); approach_up: world z of the approach (-1: from
+    above); offset_y, offset_z: |centre of mass - grasp centre| along the pad's width and the
+    approach (m); wedge: angle between one patch's mean inward normal and the other's reversed
+    (rad; 0 for parallel faces; a squeeze pushes out a wedge whose half angle exceeds atan mu);
+    skew: mean angle of the touched normals from the closing axis (rad; a pad meeting its face at
+    an angle touches with an edge); couple: distance of the two patch centroids across the
+    closing axis (m; the squeeze turns the object about it while closing); span: the smaller
+    patch's largest extent across the closing axis (m; what an edge contact keeps of the torque).
+    """
+    rot, x = pose[:3, :3], pose[:3, 0]
+    local = (points - pose[:3, 3]) @ rot
+    nloc = normals @ rot
+    foot = (np.abs(local[:, 1]) <= gripper.finger_width / 2) & (np.abs(local[:, 2]) <= gripper.finger_length / 2)
+    offset = (com - pose[:3, 3]) @ rot
+    out = {"tilt": float(np.arcsin(min(abs(x[2]), 1.0))), "approach_up": float(pose[2, 2]),
+           "offset_y": float(abs(offset[1])), "offset_z": float(abs(offset[2])),
+           "wedge": math.pi / 2, "skew": math.pi / 2, "couple": 0.0, "span": 0.0}
+    mean_n, centre, spans, skews = [], [], [], []
+    for side in (-1.0, 1.0):
+        sx = side * local[:, 0]
+        face = foot & (sx > 0)
+        if not face.any():
+            return out
+        touch = face & (sx >= sx[face].max() - tolerance) & (side * nloc[:, 0] >= 0.5)
+        if not touch.any():
+            return out
+        n = nloc[touch]                           # outward normals, gripper frame (about side * x)
+        mean_n.append(n.mean(axis=0) / np.linalg.norm(n.mean(axis=0)))
+        skews.append(np.arccos(np.clip(side * nloc[touch, 0], -1.0, 1.0)).mean())
+        yz = local[touch, 1:]
+        centre.append(yz.mean(axis=0))
+        spans.append(float(np.linalg.norm(yz.max(axis=0) - yz.min(axis=0))))
+    out.update(wedge=float(np.arccos(np.clip(-mean_n[0] @ mean_n[1], -1.0, 1.0))), skew=float(np.mean(skews)),
+               couple=float(np.linalg.norm(centre[0] - centre[1])), span=min(spans))
+    return out
 
 
 def torque_margin(mu: float, force: float, radii, mass: float, lever: float) -> float:
@@ -250,7 +303,8 @@ def object_poses(name: str, obj, cfg: StudyConfig, rng: np.random.Generator) -> 
                         seed=cfg.seed)
     com = obj.center_of_mass
     radius = float(np.linalg.norm(obj.mesh.vertices - com, axis=1).max())
-    rows = {"area_mesh": [], "radii": [], "lever": [], "com_distance": [], "eps": []}
+    rows = {"area_mesh": [], "radii": [], "lever": [], "com_distance": [], "eps": [], "swing": [],
+            **{k: [] for k in GEOMETRY}}
     for pose in poses:
         patches, areas = closed_patches(pose, true.points, true.normals, gr, job.config.contact_tolerance,
                                         job.config.contact_cell)
@@ -259,6 +313,9 @@ def object_poses(name: str, obj, cfg: StudyConfig, rng: np.random.Generator) -> 
         rows["lever"].append(gravity_lever(pose, com))
         rows["com_distance"].append(com_distance(pose, com))
         rows["eps"].append([ferrari_canny(patches, pose[:3, 0], mu, com, radius, cfg.cone_edges) for mu in cfg.frictions])
+        rows["swing"].append(swing_angle(pose, com))
+        for k, v in pose_features(pose, true.points, true.normals, gr, job.config.contact_tolerance, com).items():
+            rows[k].append(v)
     return {"object": name, "set": "paper" if name in PAPER_OBJECTS else "everyday", "mass": obj.mass,
             "poses": poses, "source": source, "area_cloud": (area_cloud / gr.pad_area).tolist(), **rows,
             "gripper": gr, "obj": obj}
@@ -344,7 +401,7 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
 def trial_table(objects: list[dict], regimes: list[dict], outcomes: dict, cfg: StudyConfig) -> dict:
     """Columnar rows, one per (object, pose, trial, regime), with every predictor."""
     cols = {k: [] for k in ("object", "set", "pose", "source", "trial", "regime", "outcome", *PREDICTORS,
-                            "radius_sum", "lever")}
+                            "radius_sum", "lever", "swing", *GEOMETRY)}
     for o in objects:
         for ri, r in enumerate(regimes):
             res = outcomes[o["object"], r["name"]]
@@ -367,6 +424,9 @@ def trial_table(objects: list[dict], regimes: list[dict], outcomes: dict, cfg: S
                     cols["ferrari_canny"].append(o["eps"][i][mu_i])
                     cols["radius_sum"].append(float(sum(o["radii"][i])))     # m, r0 + r1 (experiments/heldout.py)
                     cols["lever"].append(o["lever"][i])
+                    cols["swing"].append(o["swing"][i])              # rad (experiments/heldout.py)
+                    for k in GEOMETRY:
+                        cols[k].append(o[k][i])
     return cols
 
 
