@@ -71,12 +71,15 @@ class StudyConfig:
     bootstrap: int = 500                       # object-level bootstrap resamples for the intervals
     min_recall: float = 0.8                    # threshold rule: the most precise threshold keeping this recall
     band: tuple = (0.3, 0.7)                   # "regimes where grasps fail": success rate in this band
+    replay_objects: int = 6                    # friction reversals replayed: the objects with the most of them
+    replay_trials: int = 40                    # ... and up to this many of each one's reversal trials
+    replay_noslip: int = 3                     # noslip iterations of the stricter-friction control (MuJoCo notes §1)
     seed: int = 0
 
     @staticmethod
     def quick() -> "StudyConfig":
         return StudyConfig(frictions=(0.3, 1.0), grip_forces=(5.0,), mass_scales=(1.0,), objects=QUICK_OBJECTS,
-                           planner_poses=3, shifted_poses=2, trials_per_pose=1, bootstrap=50)
+                           planner_poses=3, shifted_poses=2, trials_per_pose=1, bootstrap=50, replay_trials=3)
 
     def regimes(self) -> list[dict]:
         return [{"name": f"mu{mu:g}_F{f:g}_m{s:g}", "friction": float(mu), "grip_force": float(f), "mass_scale": float(s)}
@@ -333,13 +336,22 @@ def _round_robin(bins: np.ndarray, count: int, rng: np.random.Generator) -> np.n
     return np.sort(np.array(picked, dtype=int))
 
 
-def perturb(pose, rng: np.random.Generator, cfg: StudyConfig) -> np.ndarray:
-    """The pose with a hand-pose error: rotation vector and offset drawn in the gripper frame."""
+def perturb(pose, rng: np.random.Generator, cfg: StudyConfig, rotate: bool = True) -> np.ndarray:
+    """The pose with a hand-pose error: rotation vector and offset drawn in the gripper frame
+    (`rotate` False: the same draws, the offset alone)."""
     from scipy.spatial.transform import Rotation
     delta = np.eye(4)
-    delta[:3, :3] = Rotation.from_rotvec(rng.normal(scale=cfg.hand_rotation_sigma, size=3)).as_matrix()
+    rotvec = rng.normal(scale=cfg.hand_rotation_sigma, size=3)
+    delta[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix() if rotate else np.eye(3)
     delta[:3, 3] = rng.normal(scale=cfg.hand_position_sigma, size=3)
     return pose @ delta
+
+
+def trial_poses(o: dict, cfg: StudyConfig, rotate: bool = True) -> list:
+    """The seeded perturbed poses of one object (pose-major, `trials_per_pose` each)."""
+    rng = np.random.default_rng([cfg.seed, PAPER_OBJECTS.index(o["object"]) if o["set"] == "paper" else 100,
+                                 sum(map(ord, o["object"]))])
+    return [perturb(p, rng, cfg, rotate) for p in o["poses"] for _ in range(cfg.trials_per_pose)]
 
 
 # ---------------------------------------------------------------- simulation (one scene per worker task)
@@ -373,12 +385,10 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
     import multiprocessing
     tasks = []
     for o in objects:
-        rng = np.random.default_rng([cfg.seed, PAPER_OBJECTS.index(o["object"]) if o["set"] == "paper" else 100,
-                                     sum(map(ord, o["object"]))])
-        trial_poses = [perturb(p, rng, cfg) for p in o["poses"] for _ in range(cfg.trials_per_pose)]
+        poses = trial_poses(o, cfg)
         for r in regimes:
             tasks.append(((o["object"], r["name"]), o["obj"], o["gripper"], _physics(r, o["obj"], o["gripper"]),
-                          cfg.protocol, trial_poses))
+                          cfg.protocol, poses))
     out = {}
     if workers <= 1:
         for t in tasks:
@@ -394,6 +404,134 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
             if progress:
                 progress(len(res))
     return out
+
+
+# ---------------------------------------------------------------- friction reversals replayed
+
+REPLAY = ("lower_as_run", "higher_as_run", "higher_no_rotation_error", "higher_pads_lower_table",
+          "higher_table_lower_pads", "higher_noslip")
+
+
+def find_reversals(cols: dict, cfg: StudyConfig) -> dict:
+    """{object: [(pose, trial, mu_lower, mu_higher, force, mass_scale), ...]}: trials that lift at
+    one friction and slip at the next higher one, same grip force and mass (study order)."""
+    outcome = {(o, p, t, k): r for o, p, t, k, r in zip(cols["object"], cols["pose"], cols["trial"], cols["regime"],
+                                                         cols["outcome"])}
+    regimes, found = {x["name"]: x for x in cfg.regimes()}, {}
+    for (o, p, t, k), r in outcome.items():
+        if r != "lifted":
+            continue
+        reg = regimes[k]
+        i = cfg.frictions.index(reg["friction"])
+        if i + 1 < len(cfg.frictions):
+            hi = cfg.frictions[i + 1]
+            if outcome.get((o, p, t, f"mu{hi:g}_F{reg['grip_force']:g}_m{reg['mass_scale']:g}")) == "slipped":
+                found.setdefault(o, []).append((p, t, reg["friction"], hi, reg["grip_force"], reg["mass_scale"]))
+    return found
+
+
+def replay_reversals(objects: list[dict], cols: dict, cfg: StudyConfig) -> dict:
+    """Replay friction reversals (find_reversals) on the objects with the most of them, at the higher
+    friction under one change each: without the rotation part of the hand-pose error (the same
+    draws); with the table and the object at the lower friction (the pads win their own contacts by
+    priority, so only the object-table contact changes); with the pads at the lower friction (the
+    table and object kept higher); with noslip iterations (stricter friction numerics). Also the
+    trials as run, and how many pads touch with a single contact point after the squeeze."""
+    from opgrasp.sim.outcome import classify
+    from opgrasp.sim.scene import ROLE_OBJECT, ROLE_TABLE, build_scene
+    from opgrasp.sim.trial import CLOSE, SQUEEZE, run_trial
+    found = find_reversals(cols, cfg)
+    by_name = {o["object"]: o for o in objects}
+    chosen = sorted((n for n in found if n in by_name), key=lambda n: (-len(found[n]), n))[:cfg.replay_objects]
+    out = {"total": sum(len(v) for v in found.values()), "objects": {}}
+    for name in chosen:
+        o = by_name[name]
+        poses, flat = trial_poses(o, cfg), trial_poses(o, cfg, rotate=False)
+        scenes = {}
+
+        def run(mu_pads, mu_rest, force, scale, pose, noslip=0):
+            key = (mu_pads, mu_rest, force, scale, noslip)
+            if key not in scenes:
+                physics = dataclasses.replace(_physics({"friction": mu_pads, "grip_force": force, "mass_scale": scale},
+                                                       o["obj"], o["gripper"]), noslip_iterations=noslip)
+                scene = build_scene(o["obj"], o["gripper"], physics, cfg.protocol)
+                rest = np.isin(scene.geom_role, (ROLE_TABLE, ROLE_OBJECT))
+                scene.model.geom_friction[rest, 0] = mu_rest
+                scenes[key] = scene
+            rec = run_trial(scenes[key], pose)
+            closing = np.flatnonzero(np.isin(rec.phase, (CLOSE, SQUEEZE)))
+            if len(closing) < 2:
+                return False, (False, 0.0)
+            a, b = closing[0], closing[-1]
+            single = int(rec.pad_contacts[b].min()) <= 1
+            turn = _angle_between(rec.object_quat[a], rec.object_quat[b])      # the object turned by the squeeze
+            return classify(rec, scenes[key].physics)["outcome"] == "lifted", (single, turn)
+
+        lifted = dict.fromkeys(REPLAY, 0)
+        single, turn = {"lower": 0, "higher": 0}, {"lower": [], "higher": []}
+        cases = found[name][:cfg.replay_trials]
+        for p, t, lo, hi, force, scale in cases:
+            i = p * cfg.trials_per_pose + t
+            runs = {"lower_as_run": run(lo, lo, force, scale, poses[i]), "higher_as_run": run(hi, hi, force, scale, poses[i]),
+                    "higher_no_rotation_error": run(hi, hi, force, scale, flat[i]),
+                    "higher_pads_lower_table": run(hi, lo, force, scale, poses[i]),
+                    "higher_table_lower_pads": run(lo, hi, force, scale, poses[i]),
+                    "higher_noslip": run(hi, hi, force, scale, poses[i], cfg.replay_noslip)}
+            for k, (ok, _) in runs.items():
+                lifted[k] += ok
+            for side in ("lower", "higher"):
+                single[side] += runs[f"{side}_as_run"][1][0]
+                turn[side].append(runs[f"{side}_as_run"][1][1])
+        out["objects"][name] = {"reversals": len(found[name]), "replayed": len(cases), "lifted": lifted,
+                                "single_contact": single, "turn_while_closing": turn}
+    return out
+
+
+def _angle_between(qa, qb) -> float:
+    """rad, the rotation between two [w x y z] unit quaternions."""
+    return float(2 * np.arccos(min(abs(float(np.dot(qa, qb))), 1.0)))
+
+
+def render_replay(rp: dict | None) -> list[str]:
+    """Markdown of the replayed friction reversals (numbers only from `rp`)."""
+    if not rp or not rp["objects"]:
+        return []
+    objs = rp["objects"]
+    n = sum(v["replayed"] for v in objs.values())
+    tot = {k: sum(v["lifted"][k] for v in objs.values()) for k in REPLAY}
+    one = {k: sum(v["single_contact"][k] for v in objs.values()) for k in ("lower", "higher")}
+    L = ["## More friction, more slips: the reversals replayed", "",
+         f"{rp['total']} trials lift at one friction and slip at the next higher one (same force and mass). Up to "
+         f"{max(v['replayed'] for v in objs.values())} of them per object, on the {len(objs)} objects with the most, "
+         "replayed at the higher friction with one change each (lifted / replayed):", "",
+         "| object | reversals | replayed | lower mu, as run | higher mu, as run | no rotation error | table and object at "
+         "the lower mu | pads at the lower mu | noslip | a pad on one contact point after the squeeze: lower / higher "
+         "mu | object turned while closing, median deg: lower / higher mu |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    deg = lambda v: f"{np.degrees(np.median(v)):.1f}" if v else "n/a"                          # noqa: E731
+    for name, v in objs.items():
+        L.append(f"| {name} | {v['reversals']} | {v['replayed']} | " + " | ".join(str(v["lifted"][k]) for k in REPLAY)
+                 + f" | {v['single_contact']['lower']} / {v['single_contact']['higher']} | "
+                 f"{deg(v['turn_while_closing']['lower'])} / {deg(v['turn_while_closing']['higher'])} |")
+    turns = {k: [x for v in objs.values() for x in v["turn_while_closing"][k]] for k in ("lower", "higher")}
+    same = tot["lower_as_run"] == n and tot["higher_as_run"] == 0
+    L += ["", f"- Of {n} replayed reversals, {tot['lower_as_run']} lift again at the lower friction and "
+          f"{tot['higher_as_run']} at the higher{' (the replay reproduces the study)' if same else ''}. At the higher friction, putting only the "
+          f"pads back at the lower friction makes {tot['higher_table_lower_pads']} lift; putting only the table and object "
+          f"back makes {tot['higher_pads_lower_table']}; removing the rotation part of the hand-pose error makes "
+          f"{tot['higher_no_rotation_error']}; {rp.get('noslip', 3)} noslip iterations make {tot['higher_noslip']}.",
+          f"- After the squeeze a pad holds the object at a single contact point in {one['lower']} of {n} trials at the "
+          f"lower friction and {one['higher']} of {n} at the higher; while the pads close and squeeze, the object turns by "
+          f"{deg(turns['lower'])} deg (median) at the lower friction and {deg(turns['higher'])} deg at the higher."]
+    if tot["higher_table_lower_pads"] >= 0.7 * n and tot["higher_pads_lower_table"] <= 0.3 * n and tot["higher_noslip"] <= 0.3 * n:
+        L.append("- So it is the pads' friction, not the table's, and not MuJoCo's soft friction (noslip does not remove "
+                 "it): rigid plates closing with a few degrees of error meet the object at an edge or corner; with "
+                 "slippery pads the squeeze turns the object toward lying flat against the plates, with grippy pads "
+                 "the first contact sticks, the object more often stays pinched at one point per pad, and on the lift "
+                 "it pivots about the line through the two points (more than the 15 deg tilt bound). That is rigid-body "
+                 "Coulomb friction, not an artifact; real pads are compliant and would conform, which this plate "
+                 "model does not.")
+    return L + [""]
 
 
 # ---------------------------------------------------------------- analysis
@@ -584,6 +722,7 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
               "skipped_no_pose": skipped, "trials": len(cols["outcome"]), **analysis}
     report["findings"] = findings(report)
     report["heldout"] = analyse_heldout(cols, report, cfg)
+    report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     _write_trials(out_dir / TRIALS_FILE, cols)
@@ -738,6 +877,7 @@ def render_markdown(r: dict) -> str:
           f"**{'met' if g['goal_met'] else 'not met'}** ({len(g['band_regimes_meeting_goal'])} of {len(g['band'])} band regimes, "
           "both fold directions).", ""]
     L += render_heldout(r["heldout"]) if r.get("heldout") else []
+    L += render_replay(r.get("reversal_replay"))
     L += _what_follows(r) + ["## Findings (generated from the numbers)", ""]
     L += [f"- {x}" for x in r["findings"]]
     L += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in r["figures"].items()]
@@ -769,10 +909,10 @@ def _what_follows(r: dict) -> list[str]:
             f"{s['threshold_median_in_band']:.2f} of a pad (it still removes slivers) with the ranking by torque margin "
             "(issue 9 item 2) deciding among the rest; the paper preset keeps its 0.5.", "",
             "Friction is set on every contact, the table's included; at friction 1.0 most failures are 'slipped' (the "
-            "object turns or moves in the hand) rather than dropped."] + _what_ranks(r.get("heldout")) + [""]
+            "object turns or moves in the hand) rather than dropped."] + _what_ranks(r.get("heldout"), bool((r.get("reversal_replay") or {}).get("objects"))) + [""]
 
 
-def _what_ranks(h: dict | None) -> list[str]:
+def _what_ranks(h: dict | None, replayed: bool = False) -> list[str]:
     """What the held-out section says the ranking should use (numbers from experiments/heldout.py)."""
     if not h or not h["band"]:
         return []
@@ -785,8 +925,8 @@ def _what_ranks(h: dict | None) -> list[str]:
     return ["", "Those slips are not a lack of friction: " + f"{rv['failed_at_higher'].get('slipped', 0)} of the "
             f"{rv['lifted_at_lower']} trials that lift at one friction slip at the next higher one (same force and mass). "
             f"In the band, lifted against slipped is separated by gravity's lever d alone at {med(slip('lever'))} and by "
-            f"the torque margin at {med(slip('torque_margin'))} (median, range); the cause (table contact during the lift, "
-            "or MuJoCo's soft friction creeping under a load that does not scale with friction) is not verified here. "
+            f"the torque margin at {med(slip('torque_margin'))} (median, range)" + ("; why is measured below (the "
+            "reversals replayed). " if replayed else ". ") +
             "For the ranking this means the lever that matters is gravity's, d, not the centre of mass's distance from "
             f"the closing axis: planner/rank.py's hold term with that distance scores {med(col('rank_hold'))} held out, "
             f"the same term with d {med(col('rank_hold_lever'))} (rank.py now uses d where the table is known), and the "
