@@ -409,7 +409,7 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
 # ---------------------------------------------------------------- friction reversals replayed
 
 REPLAY = ("lower_as_run", "higher_as_run", "higher_no_rotation_error", "higher_pads_lower_table",
-          "higher_table_lower_pads", "higher_noslip")
+          "higher_table_lower_pads", "lower_noslip", "higher_noslip")
 
 
 def find_reversals(cols: dict, cfg: StudyConfig) -> dict:
@@ -476,6 +476,7 @@ def replay_reversals(objects: list[dict], cols: dict, cfg: StudyConfig) -> dict:
                     "higher_no_rotation_error": run(hi, hi, force, scale, flat[i]),
                     "higher_pads_lower_table": run(hi, lo, force, scale, poses[i]),
                     "higher_table_lower_pads": run(lo, hi, force, scale, poses[i]),
+                    "lower_noslip": run(lo, lo, force, scale, poses[i], cfg.replay_noslip),
                     "higher_noslip": run(hi, hi, force, scale, poses[i], cfg.replay_noslip)}
             for k, (ok, _) in runs.items():
                 lifted[k] += ok
@@ -505,9 +506,9 @@ def render_replay(rp: dict | None) -> list[str]:
          f"{max(v['replayed'] for v in objs.values())} of them per object, on the {len(objs)} objects with the most, "
          "replayed at the higher friction with one change each (lifted / replayed):", "",
          "| object | reversals | replayed | lower mu, as run | higher mu, as run | no rotation error | table and object at "
-         "the lower mu | pads at the lower mu | noslip | a pad on one contact point after the squeeze: lower / higher "
-         "mu | object turned while closing, median deg: lower / higher mu |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "the lower mu | pads at the lower mu | noslip, lower mu | noslip, higher mu | a pad on one contact point after "
+         "the squeeze: lower / higher mu | object turned while closing, median deg: lower / higher mu |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     deg = lambda v: f"{np.degrees(np.median(v)):.1f}" if v else "n/a"                          # noqa: E731
     for name, v in objs.items():
         L.append(f"| {name} | {v['reversals']} | {v['replayed']} | " + " | ".join(str(v["lifted"][k]) for k in REPLAY)
@@ -519,18 +520,21 @@ def render_replay(rp: dict | None) -> list[str]:
           f"{tot['higher_as_run']} at the higher{' (the replay reproduces the study)' if same else ''}. At the higher friction, putting only the "
           f"pads back at the lower friction makes {tot['higher_table_lower_pads']} lift; putting only the table and object "
           f"back makes {tot['higher_pads_lower_table']}; removing the rotation part of the hand-pose error makes "
-          f"{tot['higher_no_rotation_error']}; {rp.get('noslip', 3)} noslip iterations make {tot['higher_noslip']}.",
+          f"{tot['higher_no_rotation_error']}. With {rp.get('noslip', 3)} noslip iterations (friction solved without "
+          f"MuJoCo's soft-constraint regularisation) {tot['lower_noslip']} lift at the lower friction and "
+          f"{tot['higher_noslip']} at the higher.",
           f"- After the squeeze a pad holds the object at a single contact point in {one['lower']} of {n} trials at the "
           f"lower friction and {one['higher']} of {n} at the higher; while the pads close and squeeze, the object turns by "
           f"{deg(turns['lower'])} deg (median) at the lower friction and {deg(turns['higher'])} deg at the higher."]
-    if tot["higher_table_lower_pads"] >= 0.7 * n and tot["higher_pads_lower_table"] <= 0.3 * n and tot["higher_noslip"] <= 0.3 * n:
-        L.append("- So it is the pads' friction, not the table's, and not MuJoCo's soft friction (noslip does not remove "
-                 "it): rigid plates closing with a few degrees of error meet the object at an edge or corner; with "
-                 "slippery pads the squeeze turns the object toward lying flat against the plates, with grippy pads "
-                 "the first contact sticks, the object more often stays pinched at one point per pad, and on the lift "
-                 "it pivots about the line through the two points (more than the 15 deg tilt bound). That is rigid-body "
-                 "Coulomb friction, not an artifact; real pads are compliant and would conform, which this plate "
-                 "model does not.")
+    artifact = tot["higher_noslip"] - tot["higher_as_run"]
+    L.append(f"- Two causes. (1) Rigid plates closing with a few degrees of error meet the object at an edge or corner; "
+             "with slippery pads the squeeze turns the object toward lying flat against the plates, with grippy pads the "
+             "first contacts stick and the object stays pinched at one point per pad; lifted, it pivots about the line "
+             "through the two points. That is rigid-body Coulomb friction (the pads' friction, not the table's, does it) "
+             "and would be softened by compliant pads, which this plate model lacks. (2) Nothing but torsional friction "
+             "resists that pivot, and MuJoCo's elliptic cone regularises a torsional row (mu_torsion 0.001 m) by "
+             "(mu / mu_torsion)^2 times the sliding rows', so raising mu from 0.3 to 1.0 makes torsion 11x softer: a "
+             f"simulator artifact, measured by noslip, which holds {artifact} of the {n} at the higher friction.")
     return L + [""]
 
 
@@ -694,7 +698,6 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
               progress=None) -> dict:
     """Plan, simulate every regime, analyse; write DIR/study.md, study.json, study_trials.json.gz, figures."""
     from opgrasp.machine import machine_info
-    from opgrasp.planner.everyday import everyday_names
     from opgrasp.planner.grasps import write_json_atomic
 
     out_dir = Path(out_dir)
@@ -704,12 +707,7 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
         raise OpgraspError(f"--workers must be >= 1, got {workers}")
     cfg = config or (StudyConfig.quick() if quick else StudyConfig())
     cfg = dataclasses.replace(cfg, seed=seed)
-    names = list(cfg.objects) if cfg.objects else list(PAPER_OBJECTS) + everyday_names()
-    rng = np.random.default_rng(cfg.seed)
-    objects, skipped = [], []
-    for name in names:
-        o = object_poses(name, _load(name), cfg, rng)
-        (objects.append(o) if o else skipped.append(name))
+    objects, skipped = plan_objects(cfg)
     regimes = cfg.regimes()
     outcomes = simulate_all(objects, regimes, cfg, workers, progress)
     cols = trial_table(objects, regimes, outcomes, cfg)
@@ -730,6 +728,19 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
     return report
 
 
+def plan_objects(cfg: StudyConfig) -> tuple[list[dict], list[str]]:
+    """Every object's nominal poses (object_poses, one seeded stream in study order) and the names
+    of those without any."""
+    from opgrasp.planner.everyday import everyday_names
+    names = list(cfg.objects) if cfg.objects else list(PAPER_OBJECTS) + everyday_names()
+    rng = np.random.default_rng(cfg.seed)
+    objects, skipped = [], []
+    for name in names:
+        o = object_poses(name, _load(name), cfg, rng)
+        (objects.append(o) if o else skipped.append(name))
+    return objects, skipped
+
+
 def _write_trials(path: Path, cols: dict) -> None:
     import gzip
     with gzip.open(path, "wt") as f:
@@ -742,8 +753,9 @@ def _read_trials(path: Path) -> dict:
         return json.load(f)
 
 
-def reanalyse(out_dir: Path) -> dict:
-    """Redo the analysis, figures and markdown of a finished run from its trials file."""
+def reanalyse(out_dir: Path, replay: bool = False) -> dict:
+    """Redo the analysis, figures and markdown of a finished run from its trials file; `replay`:
+    also re-plan the poses (seeded, as the run did) and replay the friction reversals."""
     from opgrasp.planner.grasps import write_json_atomic
     out_dir = Path(out_dir)
     report = json.loads((out_dir / "study.json").read_text())
@@ -753,6 +765,11 @@ def reanalyse(out_dir: Path) -> dict:
     report.update(analyse(cols, cfg.regimes(), cfg))
     report["findings"] = findings(report)
     report["heldout"] = analyse_heldout(cols, report, cfg)
+    if replay:
+        objects, _ = plan_objects(cfg)
+        if {o["object"]: len(o["poses"]) for o in objects} != {k: v["poses"] for k, v in report["objects"].items()}:
+            raise OpgraspError("re-planned poses differ from the recorded run; rerun `opgrasp study`")
+        report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     (out_dir / "study.md").write_text(render_markdown(report))
@@ -1005,5 +1022,5 @@ def _savefig(fig, path: Path) -> Path:
 
 if __name__ == "__main__":
     import sys
-    if len(sys.argv) == 3 and sys.argv[1] == "--reanalyse":
-        print("\n".join(reanalyse(Path(sys.argv[2]))["findings"]))
+    if len(sys.argv) in (3, 4) and sys.argv[1] == "--reanalyse":   # [--replay]: also replay the reversals
+        print("\n".join(reanalyse(Path(sys.argv[2]), replay=sys.argv[3:] == ["--replay"])["findings"]))

@@ -97,3 +97,27 @@ def test_grippy_pads_lock_a_tilted_box_at_one_point_where_slippery_ones_square_i
     assert grippy["outcome"] == "slipped" and grippy["contacts"] == [1, 1] and grippy["tilt_deg"] > 15
     assert grippy["lift_m"] > 0.09                                           # held and lifted, but turned
     assert res[1.0, "square"]["outcome"] == "lifted" and res[1.0, "square"]["tilt_deg"] < 5
+
+
+def test_mujoco_softens_torsional_friction_as_sliding_friction_rises():
+    """The artifact half of the friction reversal: MuJoCo's elliptic cone regularises a contact's
+    torsional row by (mu_sliding / mu_torsion)^2 times its sliding rows, so with mu_torsion fixed
+    (0.001 m) raising mu from 0.3 to 1.0 makes torsion (1 / 0.3)^2 = 11x softer."""
+    import mujoco
+    box = load_builtin("box")
+    pose = np.eye(4)
+    pose[:3, :3] = FROM_ABOVE
+    pose[:3, 3] = [0.0, 0.0, float(box.mesh.bounds[1, 2]) - GRIPPER.finger_length / 2]
+    ratio = {}
+    for mu in (0.3, 1.0):
+        scene = build_scene(box, GRIPPER, PhysicsConfig(friction=(mu, 0.001, 1e-4), grip_force=10.0), "table")
+        run_trial(scene, pose)
+        mujoco.mj_forward(scene.model, scene.data)
+        pads = [c for c in scene.data.contact[:scene.data.ncon] if c.dim == 4]       # pad-object contacts
+        assert pads
+        a = pads[0].efc_address
+        r = scene.data.efc_R[a:a + 4]                       # normal, two sliding, torsion
+        assert r[1] == pytest.approx(r[0] / 10.0, rel=1e-6)  # impratio 10
+        ratio[mu] = r[3] / r[1]
+        assert ratio[mu] == pytest.approx((mu / 0.001) ** 2, rel=1e-6)
+    assert ratio[1.0] / ratio[0.3] == pytest.approx(1 / 0.09, rel=1e-6)
