@@ -443,7 +443,9 @@ def replay_reversals(objects: list[dict], cols: dict, cfg: StudyConfig) -> dict:
     found = find_reversals(cols, cfg)
     by_name = {o["object"]: o for o in objects}
     chosen = sorted((n for n in found if n in by_name), key=lambda n: (-len(found[n]), n))[:cfg.replay_objects]
-    out = {"total": sum(len(v) for v in found.values()), "objects": {}}
+    out = {"total": sum(len(v) for v in found.values()), "objects": {}, "frictions": list(cfg.frictions),
+           "torsional": _physics({"friction": 1.0, "grip_force": 1.0, "mass_scale": 1.0}, objects[0]["obj"],
+                                 objects[0]["gripper"]).friction[1] if objects else None}
     for name in chosen:
         o = by_name[name]
         poses, flat = trial_poses(o, cfg), trial_poses(o, cfg, rotate=False)
@@ -526,15 +528,19 @@ def render_replay(rp: dict | None) -> list[str]:
           f"- After the squeeze a pad holds the object at a single contact point in {one['lower']} of {n} trials at the "
           f"lower friction and {one['higher']} of {n} at the higher; while the pads close and squeeze, the object turns by "
           f"{deg(turns['lower'])} deg (median) at the lower friction and {deg(turns['higher'])} deg at the higher."]
-    artifact = tot["higher_noslip"] - tot["higher_as_run"]
+    mus, torsion = rp.get("frictions") or [], rp.get("torsional")
+    soft = (f"raising mu from {mus[0]:g} to {mus[-1]:g} makes torsion {(mus[-1] / mus[0]) ** 2:.0f}x softer"
+            if len(mus) >= 2 else "raising mu makes torsion softer")
     L.append(f"- Two causes. (1) Rigid plates closing with a few degrees of error meet the object at an edge or corner; "
              "with slippery pads the squeeze turns the object toward lying flat against the plates, with grippy pads the "
              "first contacts stick and the object stays pinched at one point per pad; lifted, it pivots about the line "
              "through the two points. That is rigid-body Coulomb friction (the pads' friction, not the table's, does it) "
-             "and would be softened by compliant pads, which this plate model lacks. (2) Nothing but torsional friction "
-             "resists that pivot, and MuJoCo's elliptic cone regularises a torsional row (mu_torsion 0.001 m) by "
-             "(mu / mu_torsion)^2 times the sliding rows', so raising mu from 0.3 to 1.0 makes torsion 11x softer: a "
-             f"simulator artifact, measured by noslip, which holds {artifact} of the {n} at the higher friction.")
+             "and compliant pads, which this plate model lacks, would soften it. (2) Little but torsional friction "
+             "resists that pivot, and MuJoCo's elliptic cone regularises a contact's torsional row by "
+             f"(mu / mu_torsion)^2 times its sliding rows (mu_torsion {torsion if torsion is not None else 'fixed'} m): "
+             f"{soft}, a simulator artifact. Noslip, which solves every friction row without that regularisation, turns "
+             f"{tot['higher_noslip'] - tot['higher_as_run']} of the {n} back into lifts at the higher friction; "
+             f"{tot['lower_noslip'] - tot['higher_noslip']} stay reversals with noslip too, which is cause (1).")
     return L + [""]
 
 
