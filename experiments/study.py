@@ -948,7 +948,7 @@ def _what_ranks(h: dict | None, replayed: bool = False) -> list[str]:
     return ["", "Those slips are not a lack of friction: " + f"{rv['failed_at_higher'].get('slipped', 0)} of the "
             f"{rv['lifted_at_lower']} trials that lift at one friction slip at the next higher one (same force and mass). "
             f"In the band, lifted against slipped is separated by gravity's lever d alone at {med(slip('lever'))} and by "
-            f"the torque margin at {med(slip('torque_margin'))} (median, range)" + ("; why is measured below (the "
+            f"the torque margin at {med(slip('torque_margin'))} (median, range)" + ("; why is measured above (the "
             "reversals replayed). " if replayed else ". ") +
             "For the ranking this means the lever that matters is gravity's, d, not the centre of mass's distance from "
             f"the closing axis: planner/rank.py's hold term with that distance scores {med(col('rank_hold'))} held out, "
