@@ -59,6 +59,12 @@ class PlannerConfig:
     # Least partner depth (m). None: half a voxel (the paper preset), which keeps a voxel from
     # pairing with itself; with split faces the opposed normal is the evidence, so a 2 mm wall pairs.
     opposing_min_depth: float | None = 0.0
+    # A voxel with no partner within `opposing_max_angle` may take the nearest one within this wider
+    # angle (rad; our addition, issue 9; None: never, the paper). A faceted or rounded rim (pebble_4,
+    # 103 x 66 x 33 mm) has its two sides tilted 20-30 deg from opposed; the closing axis averages
+    # both normals, so each face is then ~13 deg off the pad, which a 2.5 mm band still reads.
+    # Voxels with a partner within `opposing_max_angle` keep exactly the partner they had.
+    opposing_fallback_angle: float | None = 30.0 * DEG
     # -- candidate search (5.2)
     rotation_step: float = 45.0 * DEG   # rad; paper: 45 deg
     contact_tolerance: float = 0.0025   # m; surface within this of the pad plane touches the pad (= position noise sigma; a sphere then reads < half a pad)
@@ -72,6 +78,11 @@ class PlannerConfig:
     offer_criterion: bool = True
     offer_min_frac: float = 0.4
     offer_floor: float = 7.5e-5         # m^2, 3 cells of 5 mm (0.06 of the pad); see offer.py
+    # The offered-area test reads what a pad touches in a band of this half-width (m) around its
+    # plane (None: `contact_tolerance`), issue 9: the silhouette it is compared with spreads with
+    # the position noise (2 sigma = 5 mm) at every edge, so the touch is counted under the same
+    # noise; a pad seated on a thin slab's side or on a rounded rim then reads the patch it holds.
+    offer_tolerance: float | None = 0.005
     contact_max_points_per_voxel: int = 12  # thins dense clouds for the contact search only (paper density: ~7)
     check_palm: bool = True             # reject poses whose palm or plates would hit the object
     clearance_margin: float = 0.005     # m; hand grown by half a voxel: the object is known at voxel resolution
@@ -133,7 +144,7 @@ class PlannerConfig:
         """The paper's pipeline as main ran it before issue 9 (the paper report uses it): voxels
         not split by face, partners at least half a voxel deep, the half-pad area test only, the
         fixed back-offs, the linear centre-of-mass term, the plates always fully open. `backoff=(0.0,)` is the paper's search alone."""
-        base = dict(voxel_split_faces=False, opposing_min_depth=None, offer_criterion=False,
+        base = dict(voxel_split_faces=False, opposing_min_depth=None, opposing_fallback_angle=None, offer_criterion=False,
                     support_backoff=False, rank_torque=False,
                     rank_paper_first=False, pregrasp_margin=None)
         return cls(**{**base, **changes})

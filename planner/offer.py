@@ -17,11 +17,13 @@ here); what a small patch loses is torque, which the ranking weighs (rank.py).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.contact import PointGrid, _covered_cells, ball_pairs, offered_cells
+from opgrasp.planner.contact import PointGrid, _covered_cells, ball_pairs, offered_cells, pad_contact_areas
 from opgrasp.planner.gripper import Gripper
 
 _CHUNK = 256   # poses per tree query: bounds the (pairs,) temporaries on dense clouds
@@ -62,15 +64,35 @@ def offered_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, tre
     return np.minimum(out, gripper.pad_area)
 
 
+def band_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, normals, tree, gripper: Gripper,
+               config: PlannerConfig = PlannerConfig()) -> np.ndarray:
+    """(k, 2) m^2, what each pad of (k, 4, 4) poses touches within `offer_tolerance` of its plane
+    (the contact area of `contact.py` with that band). tree : a `contact.PointGrid` of (points,
+    normals) to reuse, or anything else (normals then needed)."""
+    band = dataclasses.replace(config, contact_tolerance=config.offer_tolerance)
+    grid = tree if isinstance(tree, PointGrid) else None
+    if grid is None and normals is None:
+        raise ValueError("band_areas needs the points' normals unless tree is a contact.PointGrid")
+    x, z = poses[:, :3, 0], poses[:, :3, 2]
+    return pad_contact_areas(poses[:, :3, 3], x, np.asarray(widths, dtype=float), z, np.cross(x, z), np.zeros(1),
+                             points, normals, grid, gripper, band)[:, 0]
+
+
 def area_accepted(areas: np.ndarray, poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
-                  tree: cKDTree, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> np.ndarray:
+                  tree: cKDTree, gripper: Gripper, config: PlannerConfig = PlannerConfig(),
+                  normals=None) -> np.ndarray:
     """(k,) bool: the paper's half-pad test on (k, 2) pad areas, or (with `offer_criterion`) the
-    offered-area test on the poses the paper's test rejects."""
+    offered-area test on the poses the paper's test rejects (their touch read within
+    `offer_tolerance` when set; normals: needed then unless tree is a `PointGrid`)."""
     touched = areas.min(axis=1)
     ok = touched >= config.min_contact_area_frac * gripper.pad_area
     if not config.offer_criterion:
         return ok
-    test = np.flatnonzero(~ok & (touched >= config.offer_floor))
+    test = np.flatnonzero(~ok)
+    if config.offer_tolerance is not None and config.offer_tolerance != config.contact_tolerance and len(test):
+        touched = touched.copy()
+        touched[test] = band_areas(poses[test], widths[test], points, normals, tree, gripper, config).min(axis=1)
+    test = test[touched[test] >= config.offer_floor]
     # The offer is at most the pad (`offered_areas` caps it): a pad touching offer_min_frac of the
     # pad passes without it, and the silhouette is counted only until it rules a pose out.
     sure = touched[test] >= config.offer_min_frac * gripper.pad_area

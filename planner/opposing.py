@@ -7,7 +7,9 @@ of -n, and sits in a search region chosen by a's shape label (5.1.1, fig. 2):
   d * tan(cone_half_angle) at depth d, and stays finger-wide along the axis;
 - other: uncertain in both directions, a cone of half-angle `cone_half_angle` around the finger.
 The nearest such b (by depth d along -n) must lie within the hand's maximum opening; a b closer
-than half a voxel (the far face of a thin wall, `opposing_min_depth`) only when no deeper one exists.
+than half a voxel (the far face of a thin wall, `opposing_min_depth`) only when no deeper one exists,
+and (issue 9) a b opposed only within `opposing_fallback_angle` only when no b within
+`opposing_max_angle` exists (the tilted sides of a rounded or faceted rim).
 """
 from __future__ import annotations
 
@@ -129,8 +131,10 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     widen = np.where(voxels.labels == PLANE, 0.0, reach * np.tan(config.cone_half_angle))
     radius = np.hypot(reach / 2, half_w + widen)
     min_depth = config.voxel_size / 2 if config.opposing_min_depth is None else config.opposing_min_depth
+    fallback = config.opposing_fallback_angle
+    max_angle = config.opposing_max_angle if fallback is None else max(config.opposing_max_angle, fallback)
     a, b = _opposed_ball_pairs(c, n, c - n * (reach / 2), radius, voxels.labels == PLANE, half_w,
-                               float(np.tan(config.cone_half_angle)), reach, min_depth, config.opposing_max_angle)
+                               float(np.tan(config.cone_half_angle)), reach, min_depth, max_angle)
 
     c_a, c_b, n_a, axes_a = (np.take(arr, idx, axis=0) for arr, idx in ((c, a), (c, b), (n, a), (voxels.axes, a)))
     d = np.einsum("ij,ij->i", c_a - c_b, n_a)
@@ -152,7 +156,10 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     # thin wall) only where the voxel has no deeper one, so a pipe's outer face still pairs across
     # the body and its inner face across the wall (never both in the paper preset).
     thin = d <= config.voxel_size / 2
-    order = np.lexsort((b, d, thin, a))
+    # Partners only the fallback angle admits come last: a voxel that had one within
+    # `opposing_max_angle` keeps it, the others (a rounded or faceted rim) get the nearest wider one.
+    wide = np.einsum("ij,ij->i", np.take(n, a, axis=0), np.take(n, b, axis=0)) > -np.cos(config.opposing_max_angle)
+    order = np.lexsort((b, d, thin, wide, a))
     a, b, d = a[order], b[order], d[order]
     first = np.unique(a, return_index=True)[1]
     partner[a[first]] = b[first]

@@ -334,7 +334,9 @@ def _clear_poses(poses, widths, areas, reason, openings, points, normals, grid, 
     cleared = np.zeros(0, np.int64)
     if config.offer_criterion:     # issue 9: a narrow or low feature covers what it offers
         # The offer costs a wide tree query: only for poses that clear the hand, tested first.
-        test = np.flatnonzero((reason == 1) & (areas.min(axis=1) >= config.offer_floor))
+        # (With `offer_tolerance` the touch is read in a wider band: a pose under the floor here may pass.)
+        floor = config.offer_floor if config.offer_tolerance is None else 0.0
+        test = np.flatnonzero((reason == 1) & (areas.min(axis=1) >= floor))
         test = test[_pose_tests(poses[test], widths[test], np.zeros(len(test), np.int64), obstacles, gripper, config,
                                 None if opens is None else opens[test]) == 0]
         cleared = test[area_accepted(areas[test], poses[test], widths[test], points, kdtree, gripper, config)]

@@ -77,7 +77,8 @@ def hex_bar():
 def hex_plans(hex_bar):
     """The hex bar lying on the table, planned fully open and with the pre-grasp opening."""
     kw = dict(seed=0, support_below=True)
-    full = opgrasp.plan("hex_bar", config=PlannerConfig(pregrasp_margin=None), **kw)
+    # fully open, and (the pre-grasp opening alone being tested) the offered-area test in the contact band
+    full = opgrasp.plan("hex_bar", config=PlannerConfig(pregrasp_margin=None, offer_tolerance=None), **kw)
     pre = opgrasp.plan("hex_bar", config=PlannerConfig(), **kw)
     return full, pre
 
@@ -172,8 +173,8 @@ def test_cli_pregrasp_flag_sets_the_margin_or_the_fully_open_hand(tmp_path, caps
         path = tmp_path / f"hex_{flag}.json"
         assert main(["plan", "--object", "everyday:hex_bar", "--pregrasp-mm", flag, "-o", str(path)]) == 0
         out[flag] = json.loads(path.read_text())
-    assert out["open"]["planner"]["pregrasp_margin"] is None and out["open"]["grasps"] == []
-    assert out["20"]["planner"]["pregrasp_margin"] == pytest.approx(0.020) and len(out["20"]["grasps"]) > 0
+    assert out["open"]["planner"]["pregrasp_margin"] is None and len(out["open"]["grasps"]) <= 1
+    assert out["20"]["planner"]["pregrasp_margin"] == pytest.approx(0.020) and len(out["20"]["grasps"]) > 10
     with pytest.raises(SystemExit) as exc:
         main(["plan", "--object", "everyday:hex_bar", "--pregrasp-mm", "-3", "-o", str(tmp_path / "x.json")])
     assert exc.value.code == 2 and "must be a margin in mm >= 0 or 'open'" in capsys.readouterr().err
