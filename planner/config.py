@@ -59,8 +59,9 @@ class PlannerConfig:
     # Least partner depth (m). None: half a voxel (the paper preset), which keeps a voxel from
     # pairing with itself; with split faces the opposed normal is the evidence, so a 2 mm wall pairs.
     opposing_min_depth: float | None = 0.0
-    # A voxel with no partner within `opposing_max_angle` may take the nearest one within this wider
-    # angle (rad; our addition, issue 9; None: never, the paper). A faceted or rounded rim (pebble_4,
+    # A cylinder or other voxel (a plane's normal is accurate) with no partner within
+    # `opposing_max_angle` may take the nearest one within this wider angle (rad; our addition,
+    # issue 9; None: never, the paper). A faceted or rounded rim (pebble_4,
     # 103 x 66 x 33 mm) has its two sides tilted 20-30 deg from opposed; the closing axis averages
     # both normals, so each face is then ~13 deg off the pad, which a 2.5 mm band still reads.
     # Voxels with a partner within `opposing_max_angle` keep exactly the partner they had.
@@ -129,6 +130,11 @@ class PlannerConfig:
     # Grasps the paper's half-pad test accepts rank above those only the offered-area test accepts
     # (score = (score + passes) / 2): where the paper finds grasps its evidence comes first.
     rank_paper_first: bool = True
+    # Grasps accepted only through issue 9's coverage additions (`opposing_fallback_angle`,
+    # `offer_tolerance`; `Candidates.fallback`) come after all others in the grasp list (the
+    # score is unchanged): they fill objects the stricter tests leave short and never displace
+    # their grasps (random_urdfs, unvalidated: top-1 89.5 -> 88.5 % when ranked by score alone).
+    rank_fallback_last: bool = True
     friction: float = 1.0               # pad-object sliding friction the ranking assumes (the simulator's default)
     density: float = 900.0              # kg/m^3 for a cloud without an object (objects.DEFAULT_DENSITY: the everyday set's median)
     # The hold term is h / (h + hold_scale). In MuJoCo (table protocol, everyday set) top-10 grasps

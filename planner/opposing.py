@@ -8,8 +8,8 @@ of -n, and sits in a search region chosen by a's shape label (5.1.1, fig. 2):
 - other: uncertain in both directions, a cone of half-angle `cone_half_angle` around the finger.
 The nearest such b (by depth d along -n) must lie within the hand's maximum opening; a b closer
 than half a voxel (the far face of a thin wall, `opposing_min_depth`) only when no deeper one exists,
-and (issue 9) a b opposed only within `opposing_fallback_angle` only when no b within
-`opposing_max_angle` exists (the tilted sides of a rounded or faceted rim).
+and (issue 9) for a cylinder or other voxel, a b opposed only within `opposing_fallback_angle`
+only when no b within `opposing_max_angle` exists (the tilted sides of a rounded or faceted rim).
 """
 from __future__ import annotations
 
@@ -158,7 +158,10 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     thin = d <= config.voxel_size / 2
     # Partners only the fallback angle admits come last: a voxel that had one within
     # `opposing_max_angle` keeps it, the others (a rounded or faceted rim) get the nearest wider one.
+    # Plane voxels' normals are accurate (the paper's straight prism): they never take a wider one.
     wide = np.einsum("ij,ij->i", np.take(n, a, axis=0), np.take(n, b, axis=0)) > -np.cos(config.opposing_max_angle)
+    keep_pair = np.flatnonzero(~wide | (np.take(voxels.labels, a) != PLANE))
+    a, b, d, thin, wide = a[keep_pair], b[keep_pair], d[keep_pair], thin[keep_pair], wide[keep_pair]
     order = np.lexsort((b, d, thin, wide, a))
     a, b, d = a[order], b[order], d[order]
     first = np.unique(a, return_index=True)[1]

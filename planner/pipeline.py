@@ -74,9 +74,12 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
                           backoff=cands.backoff)
     select = np.ones(len(scores), bool) if keep_rejected else cands.accepted
-    # Best first: accepted before rejected, then by score; stable so ties keep search order.
+    # Best first: accepted before rejected, then (`rank_fallback_last`, issue 9) the strict tests'
+    # grasps before those only the coverage additions accept, then by score; stable so ties keep
+    # search order.
     order = np.flatnonzero(select)
-    order = order[np.lexsort((-scores[order], ~cands.accepted[order]))]
+    late = cands.fallback[order] & config.rank_fallback_last
+    order = order[np.lexsort((-scores[order], late, ~cands.accepted[order]))]
     grasps = GraspSet(poses=cands.poses[order], widths=cands.widths[order], contact_areas=cands.areas[order],
                       scores=scores[order], shapes=np.array(LABEL_NAMES, dtype=object)[voxels.labels[cands.voxel[order]]],
                       accepted=cands.accepted[order],
@@ -97,6 +100,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},
     }
+    if config.opposing_fallback_angle is not None or (config.offer_criterion and config.offer_tolerance is not None):
+        stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: accepted only by the coverage additions
     if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
         stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,

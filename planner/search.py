@@ -29,6 +29,7 @@ boxes and the reason names come from `hand.py`, shared with the baseline and the
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,10 @@ class Candidates:
     openings : (k,) float, m, the plates' separation on the way in at which the pose was
         accepted: the full opening or its pre-grasp opening, width + `pregrasp_margin` (issue 9;
         a rejected pose: the opening `pregrasp_order` tries first)
+    fallback : (k,) bool, accepted only by issue 9's coverage additions: its voxel's partner lies
+        outside `opposing_max_angle` (`opposing_fallback_angle`), or the pose passed only when the
+        strict search had rejected it and the offered-area test read its touch in the
+        `offer_tolerance` band. The pipeline ranks these last (`rank_fallback_last`).
     """
 
     poses: np.ndarray
@@ -67,6 +72,7 @@ class Candidates:
     reason: np.ndarray
     backoff: np.ndarray
     openings: np.ndarray
+    fallback: np.ndarray
 
     @property
     def accepted(self) -> np.ndarray:
@@ -283,7 +289,6 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     centers = voxels.centers[idx] + x * (widths / 2)[:, None]
     e1, e2 = _approach_basis(x, frame[2], frame[0])
     grid = tree if isinstance(tree, PointGrid) else contact_grid(points, normals, gripper, config)
-    kdtree = grid   # the offer's silhouette (offer.py) runs on the contact grid: one compiled pass
     areas = pad_contact_areas(centers, x, widths, e1, e2, angles, points, normals, grid, gripper, config)
 
     threshold = config.min_contact_area_frac * gripper.pad_area
@@ -299,7 +304,6 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     poses[..., 3, 3] = 1.0
     poses = poses.reshape(-1, 4, 4)
     all_widths, areas = np.repeat(widths, steps), areas.reshape(-1, 2)
-    args = (points, normals, grid, kdtree, voxels.occupied_centers, gripper, config)
     full = np.full(len(poses), float(gripper.max_opening))
     narrow = pregrasp_opening(all_widths, gripper, config.pregrasp_margin)
     # Issue 9: the plates at the pre-grasp opening clear where fully open ones cannot (the lower
@@ -308,19 +312,45 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     order = "open" if config.pregrasp_margin is None else config.pregrasp_order
     first, second = {"open": (full, None), "open_first": (full, narrow), "pregrasp_first": (narrow, full),
                      "pregrasp_only": (narrow, None)}[order]
+    band = config.offer_criterion and config.offer_tolerance is not None
+    strict = dataclasses.replace(config, offer_tolerance=None) if band else config
+    obstacles = voxels.occupied_centers
+    out = _search_openings(poses, all_widths, areas, reason, first, second, narrow, points, normals, grid, obstacles,
+                           gripper, strict)
+    out_poses, out_areas, out_reason, backoff, openings = out
+    fallback = np.zeros(len(poses), bool)
+    if band:   # issue 9: what the strict search rejected, again with the touch read in the offer band
+        retry = np.flatnonzero(np.isin(out_reason, _RETRIED))
+        p2, a2, r2, b2, o2 = _search_openings(poses[retry], all_widths[retry], areas[retry], reason[retry],
+                                              first[retry], None if second is None else second[retry],
+                                              narrow[retry], points, normals, grid, obstacles, gripper, config)
+        ok = r2 == 0
+        got = retry[ok]
+        out_poses[got], out_areas[got], out_reason[got], backoff[got], openings[got] = p2[ok], a2[ok], 0, b2[ok], o2[ok]
+        fallback[got] = True
+    # A partner only `opposing_fallback_angle` admits makes every pose of its voxel a fallback.
+    wide = np.einsum("ij,ij->i", voxels.normals[idx], voxels.normals[opposing.partner[idx]]) > -np.cos(config.opposing_max_angle)
+    fallback = (fallback | np.repeat(wide, steps)) & (out_reason == Reason.ACCEPTED)
+    return Candidates(poses=out_poses, widths=all_widths, areas=out_areas, voxel=np.repeat(idx, steps),
+                      reason=out_reason, backoff=backoff, openings=openings, fallback=fallback)
+
+
+def _search_openings(poses, widths, areas, reason, first, second, narrow, points, normals, grid, obstacles,
+                     gripper: Gripper, config: PlannerConfig):
+    """`_clear_poses` at the `first` openings (k,) m, then the rejected poses again at `second`
+    (None: not). Returns poses, areas, reason, backoff (m), openings (m), per pose."""
+    args = (points, normals, grid, grid, obstacles, gripper, config)   # the offer's silhouette runs on the grid too
     openings = first.copy()
-    out_poses, out_areas, out_reason, backoff = _clear_poses(poses, all_widths, areas, reason, first, *args)
+    out_poses, out_areas, out_reason, backoff = _clear_poses(poses, widths, areas, reason, first, *args)
     if second is not None:        # rejected poses again at the other opening, back-offs included
         retry = np.flatnonzero((out_reason != 0) & (out_reason != Reason.WIDTH) & (out_reason != Reason.CONE)
                                & (narrow < gripper.max_opening))
-        p2, a2, r2, b2 = _clear_poses(poses[retry], all_widths[retry], areas[retry], reason[retry], second[retry],
-                                      *args)
+        p2, a2, r2, b2 = _clear_poses(poses[retry], widths[retry], areas[retry], reason[retry], second[retry], *args)
         ok = r2 == 0
         got = retry[ok]
         out_poses[got], out_areas[got], out_reason[got], backoff[got] = p2[ok], a2[ok], 0, b2[ok]
         openings[got] = second[got]
-    return Candidates(poses=out_poses, widths=all_widths, areas=out_areas, voxel=np.repeat(idx, steps),
-                      reason=out_reason, backoff=backoff, openings=openings)
+    return out_poses, out_areas, out_reason, backoff, openings
 
 
 def _clear_poses(poses, widths, areas, reason, openings, points, normals, grid, kdtree, obstacles,

@@ -92,3 +92,16 @@ def test_pebble_4_and_phone_grasps_lift_on_the_table(pebble, phone):
         trials = opgrasp.simulate(job.grasps, obj, job.gripper, protocol="table", top=top)
         lifted = sum(t["outcome"] == "lifted" for t in trials)
         assert lifted >= least, (obj.name, [t["outcome"] for t in trials])
+
+
+@pytest.mark.parametrize("name", ["phone", "rock_cluster"])
+def test_main_grasps_come_first_unchanged_and_the_additions_after(name):
+    obj = resolve_object(f"everyday:{name}")
+    before = _plan(obj, MAIN).grasps
+    job = _plan(obj)
+    g, n = job.grasps, len(before)
+    assert len(g) > n and job.stats["candidates_fallback"] == len(g) - n
+    np.testing.assert_allclose(g.poses[:n], before.poses, atol=1e-12)   # main's list, in main's order
+    np.testing.assert_allclose(g.scores[:n], before.scores, atol=1e-12)
+    no_tier = _plan(obj, PlannerConfig(rank_fallback_last=False)).grasps
+    assert len(no_tier) == len(g) and (np.diff(no_tier.scores) <= 1e-12).all()
