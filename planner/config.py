@@ -173,6 +173,11 @@ class PlannerConfig:
             raise OpgraspError(f"pre-grasp margin must be >= 0 m (or None: fully open), got {self.pregrasp_margin}")
         if self.pregrasp_order not in PREGRASP_ORDERS:
             raise OpgraspError(f"pre-grasp order must be one of {', '.join(PREGRASP_ORDERS)}, got {self.pregrasp_order!r}")
+        if self.offer_tolerance is not None and not self.offer_tolerance > 0:
+            raise OpgraspError(f"offer tolerance must be > 0 m (or None: the contact tolerance), got {self.offer_tolerance}")
+        if self.opposing_fallback_angle is not None and not 0 < self.opposing_fallback_angle <= math.pi / 2:
+            raise OpgraspError("opposing fallback angle must be in (0, 90] deg (or None: none), got "
+                               f"{self.opposing_fallback_angle / DEG:g} deg")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
 

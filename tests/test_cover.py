@@ -105,3 +105,11 @@ def test_main_grasps_come_first_unchanged_and_the_additions_after(name):
     np.testing.assert_allclose(g.scores[:n], before.scores, atol=1e-12)
     no_tier = _plan(obj, PlannerConfig(rank_fallback_last=False)).grasps
     assert len(no_tier) == len(g) and (np.diff(no_tier.scores) <= 1e-12).all()
+
+
+def test_bad_coverage_settings_are_refused():
+    from opgrasp.errors import OpgraspError
+    with pytest.raises(OpgraspError, match="offer tolerance must be > 0"):
+        PlannerConfig(offer_tolerance=0.0)
+    with pytest.raises(OpgraspError, match="opposing fallback angle"):
+        PlannerConfig(opposing_fallback_angle=120 * DEG)
