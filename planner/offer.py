@@ -14,6 +14,13 @@ the pads at the plates' tips touch 50-275 mm^2, so `offer_min_frac` is 0.4 (0.5 
 grasps on the phone); the floor of 3 cells (75 mm^2) keeps a contact that noise alone could
 fake off both pads. Friction holds the weight whatever the area (2 mu F = 40 N against 1-5 N
 here); what a small patch loses is torque, which the ranking weighs (rank.py).
+
+The touch band (issue 9, `offer_tolerance`, 5 mm = 2 sigma of the position noise): the silhouette
+spreads with the noise at every edge, the touch (points within 2.5 mm of the pad plane) does not,
+and the plane sits at voxel centres that a rounded edge pulls inward. On the phone, pads at the
+plates' tips (2 mm above the table) touched 0-150 mm^2 (median 75) of an offer of 250-400 mm^2:
+0 of 33 such poses passed; read within 5 mm, 14 do. The search (search.py) uses the band only for
+poses its strict test rejects at every opening and back-off, and ranks them last.
 """
 from __future__ import annotations
 
@@ -80,26 +87,40 @@ def band_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, normal
 
 def area_accepted(areas: np.ndarray, poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
                   tree: cKDTree, gripper: Gripper, config: PlannerConfig = PlannerConfig(),
-                  normals=None) -> np.ndarray:
+                  normals=None, band: bool = False):
     """(k,) bool: the paper's half-pad test on (k, 2) pad areas, or (with `offer_criterion`) the
-    offered-area test on the poses the paper's test rejects (their touch read within
-    `offer_tolerance` when set; normals: needed then unless tree is a `PointGrid`)."""
+    offered-area test on the poses the paper's test rejects.
+
+    band : also return (k,) bool, the poses the offered-area test accepts when their touch is read
+    within `offer_tolerance` (issue 9; normals needed unless tree is a `PointGrid`): every pose
+    accepted, and those only the band accepts.
+    """
     touched = areas.min(axis=1)
     ok = touched >= config.min_contact_area_frac * gripper.pad_area
     if not config.offer_criterion:
-        return ok
+        return (ok, ok.copy()) if band else ok
     test = np.flatnonzero(~ok)
-    if config.offer_tolerance is not None and config.offer_tolerance != config.contact_tolerance and len(test):
-        touched = touched.copy()
-        touched[test] = band_areas(poses[test], widths[test], points, normals, tree, gripper, config).min(axis=1)
+    ok[_offer_passes(test, touched, poses, widths, points, tree, gripper, config)] = True
+    if not band:
+        return ok
+    loose = ok.copy()
+    test = np.flatnonzero(~ok)
+    if config.offer_tolerance is not None and len(test):
+        wide = touched.copy()
+        wide[test] = band_areas(poses[test], widths[test], points, normals, tree, gripper, config).min(axis=1)
+        loose[_offer_passes(test, wide, poses, widths, points, tree, gripper, config)] = True
+    return ok, loose
+
+
+def _offer_passes(test, touched, poses, widths, points, tree, gripper: Gripper, config: PlannerConfig) -> np.ndarray:
+    """The indices among `test` whose smaller pad's `touched` (k,) m^2 passes the offered-area test."""
     test = test[touched[test] >= config.offer_floor]
     # The offer is at most the pad (`offered_areas` caps it): a pad touching offer_min_frac of the
     # pad passes without it, and the silhouette is counted only until it rules a pose out.
     sure = touched[test] >= config.offer_min_frac * gripper.pad_area
-    ok[test[sure]] = True
-    test = test[~sure]
+    passed, test = [test[sure]], test[~sure]
     if len(test):
         limit = (touched[test] / config.offer_min_frac if config.offer_min_frac > 0 else None) if isinstance(tree, PointGrid) else None
         offered = offered_areas(poses[test], widths[test], points, tree, gripper, config, limit)
-        ok[test] = touched[test] >= config.offer_min_frac * offered
-    return ok
+        passed.append(test[touched[test] >= config.offer_min_frac * offered])
+    return np.concatenate(passed)

@@ -29,7 +29,6 @@ boxes and the reason names come from `hand.py`, shared with the baseline and the
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -210,7 +209,7 @@ def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: Plan
 
 
 def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: PointGrid, kdtree, obstacles,
-              gripper: Gripper, config: PlannerConfig, openings=None):
+              gripper: Gripper, config: PlannerConfig, openings=None, band=None):
     """Retry rejected poses with the hand backed off along -approach (the contact then sits
     toward the plates' tips, as GPD does): per pose the first offset at which every test passes.
 
@@ -225,17 +224,18 @@ def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: Poin
         if len(retry) == 0:
             break
         _accept_shifted(retry, np.full(len(retry), frac * gripper.finger_length), poses, widths, areas, reason,
-                        backoff, points, normals, grid, kdtree, obstacles, gripper, config, openings)
+                        backoff, points, normals, grid, kdtree, obstacles, gripper, config, openings, band)
 
 
 _RETRIED = (Reason.AREA, Reason.PALM, Reason.FINGER, Reason.SUPPORT)   # what moving the hand back can change
 
 
 def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
-                    obstacles, gripper: Gripper, config: PlannerConfig, openings=None) -> None:
+                    obstacles, gripper: Gripper, config: PlannerConfig, openings=None, band=None) -> None:
     """Move poses[retry] back by `distance` (m, per pose) along -approach and accept, in place,
     those that pass every test; support and clearance run first, so the contact area is only
-    computed for the few shifted poses that clear."""
+    computed for the few shifted poses that clear. band : a `_Band` that keeps, per pose, the
+    first shifted pose only the offer band accepts (issue 9)."""
     shifted = poses[retry].copy()
     shifted[:, :3, 3] -= distance[:, None] * shifted[:, :3, 2]
     ok = _pose_tests(shifted, widths[retry], np.zeros(len(retry), np.int64), obstacles, gripper, config,
@@ -246,13 +246,17 @@ def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, poin
     z, x = shifted[:, :3, 2], shifted[:, :3, 0]
     new_areas = pad_contact_areas(shifted[:, :3, 3], x, widths[retry], z, np.cross(x, z), np.zeros(1),
                                   points, normals, grid, gripper, config)[:, 0]
-    good = area_accepted(new_areas, shifted, widths[retry], points, kdtree, gripper, config)
+    if band is None:
+        good = area_accepted(new_areas, shifted, widths[retry], points, kdtree, gripper, config)
+    else:
+        good, loose = area_accepted(new_areas, shifted, widths[retry], points, kdtree, gripper, config, band=True)
+        band.keep(retry, loose & ~good, shifted, new_areas, distance)
     retry = retry[good]
     poses[retry], areas[retry], reason[retry], backoff[retry] = shifted[good], new_areas[good], 0, distance[good]
 
 
 def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles,
-                         gripper: Gripper, config: PlannerConfig, openings=None):
+                         gripper: Gripper, config: PlannerConfig, openings=None, band=None):
     """Retry still-rejected poses backed off just far enough that the hand's lowest corner clears
     the support by `support_margin` (issue 9: a phone or a wrench lying flat is held at the plates'
     tips). Only approaches toward the support, and at most `support_backoff_max` x finger_length."""
@@ -263,7 +267,7 @@ def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals,
     distance = (config.support_margin + 1e-4 - lowest) / np.maximum(down, 1e-9)
     fit = (down > 0.5) & (distance > 0) & (distance <= config.support_backoff_max * gripper.finger_length)
     _accept_shifted(retry[fit], distance[fit], poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
-                    obstacles, gripper, config, openings)
+                    obstacles, gripper, config, openings, band)
 
 
 def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
@@ -312,52 +316,77 @@ def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, fr
     order = "open" if config.pregrasp_margin is None else config.pregrasp_order
     first, second = {"open": (full, None), "open_first": (full, narrow), "pregrasp_first": (narrow, full),
                      "pregrasp_only": (narrow, None)}[order]
-    band = config.offer_criterion and config.offer_tolerance is not None
-    strict = dataclasses.replace(config, offer_tolerance=None) if band else config
     obstacles = voxels.occupied_centers
-    out = _search_openings(poses, all_widths, areas, reason, first, second, narrow, points, normals, grid, obstacles,
-                           gripper, strict)
-    out_poses, out_areas, out_reason, backoff, openings = out
+    out_poses, out_areas, out_reason, backoff, openings, band = _search_openings(
+        poses, all_widths, areas, reason, first, second, narrow, points, normals, grid, obstacles, gripper, config)
+    # Issue 9: a pose the strict search rejected takes the first pose (opening, then back-off) that
+    # the offer band accepted, and every accepted pose of a voxel whose partner only
+    # `opposing_fallback_angle` admits is a fallback too.
     fallback = np.zeros(len(poses), bool)
-    if band:   # issue 9: what the strict search rejected, again with the touch read in the offer band
-        retry = np.flatnonzero(np.isin(out_reason, _RETRIED))
-        p2, a2, r2, b2, o2 = _search_openings(poses[retry], all_widths[retry], areas[retry], reason[retry],
-                                              first[retry], None if second is None else second[retry],
-                                              narrow[retry], points, normals, grid, obstacles, gripper, config)
-        ok = r2 == 0
-        got = retry[ok]
-        out_poses[got], out_areas[got], out_reason[got], backoff[got], openings[got] = p2[ok], a2[ok], 0, b2[ok], o2[ok]
+    if band is not None:
+        got = np.flatnonzero((out_reason != Reason.ACCEPTED) & band.found)
+        out_poses[got], out_areas[got], backoff[got], openings[got] = band.poses[got], band.areas[got], band.backoff[got], band.openings[got]
+        out_reason[got] = Reason.ACCEPTED
         fallback[got] = True
-    # A partner only `opposing_fallback_angle` admits makes every pose of its voxel a fallback.
     wide = np.einsum("ij,ij->i", voxels.normals[idx], voxels.normals[opposing.partner[idx]]) > -np.cos(config.opposing_max_angle)
     fallback = (fallback | np.repeat(wide, steps)) & (out_reason == Reason.ACCEPTED)
     return Candidates(poses=out_poses, widths=all_widths, areas=out_areas, voxel=np.repeat(idx, steps),
                       reason=out_reason, backoff=backoff, openings=openings, fallback=fallback)
 
 
+class _Band:
+    """Per pose, the first pose that only the offer band accepted (issue 9): kept while the strict
+    search goes on, taken only where that search rejects the pose in the end."""
+
+    def __init__(self, poses: np.ndarray, openings: np.ndarray):
+        self.found = np.zeros(len(poses), bool)
+        self.poses, self.areas = poses.copy(), np.zeros((len(poses), 2))
+        self.backoff, self.openings = np.zeros(len(poses)), openings.copy()
+
+    def keep(self, index, new, poses, areas, distance) -> None:
+        """Record poses[new] etc. for pose numbers index[new] that have none yet."""
+        new = np.flatnonzero(new & ~self.found[index])
+        i = index[new]
+        self.found[i], self.poses[i], self.areas[i] = True, poses[new], areas[new]
+        self.backoff[i] = distance if np.isscalar(distance) else distance[new]
+
+    def merge(self, index, other: "_Band") -> None:
+        """Take `other`'s records (of poses index) where this has none."""
+        new = np.flatnonzero(other.found & ~self.found[index])
+        i = index[new]
+        self.found[i], self.poses[i], self.areas[i] = True, other.poses[new], other.areas[new]
+        self.backoff[i], self.openings[i] = other.backoff[new], other.openings[new]
+
+
 def _search_openings(poses, widths, areas, reason, first, second, narrow, points, normals, grid, obstacles,
                      gripper: Gripper, config: PlannerConfig):
     """`_clear_poses` at the `first` openings (k,) m, then the rejected poses again at `second`
-    (None: not). Returns poses, areas, reason, backoff (m), openings (m), per pose."""
+    (None: not). Returns poses, areas, reason, backoff (m), openings (m), per pose, and the `_Band`
+    (None without `offer_tolerance`)."""
     args = (points, normals, grid, grid, obstacles, gripper, config)   # the offer's silhouette runs on the grid too
     openings = first.copy()
-    out_poses, out_areas, out_reason, backoff = _clear_poses(poses, widths, areas, reason, first, *args)
+    out_poses, out_areas, out_reason, backoff, band = _clear_poses(poses, widths, areas, reason, first, *args)
     if second is not None:        # rejected poses again at the other opening, back-offs included
         retry = np.flatnonzero((out_reason != 0) & (out_reason != Reason.WIDTH) & (out_reason != Reason.CONE)
                                & (narrow < gripper.max_opening))
-        p2, a2, r2, b2 = _clear_poses(poses[retry], widths[retry], areas[retry], reason[retry], second[retry], *args)
+        p2, a2, r2, b2, band2 = _clear_poses(poses[retry], widths[retry], areas[retry], reason[retry], second[retry],
+                                             *args)
         ok = r2 == 0
         got = retry[ok]
         out_poses[got], out_areas[got], out_reason[got], backoff[got] = p2[ok], a2[ok], 0, b2[ok]
         openings[got] = second[got]
-    return out_poses, out_areas, out_reason, backoff, openings
+        if band is not None:
+            band.merge(retry, band2)
+    return out_poses, out_areas, out_reason, backoff, openings, band
 
 
 def _clear_poses(poses, widths, areas, reason, openings, points, normals, grid, kdtree, obstacles,
                  gripper: Gripper, config: PlannerConfig):
     """The offered-area test, the cone, support and clearance tests and the back-offs of poses
     whose area and width tests gave `reason`, the plates `openings` (k,) m apart on the way in.
-    Returns new arrays: poses (backed off where accepted so), areas, reason, backoff (m)."""
+    Returns new arrays: poses (backed off where accepted so), areas, reason, backoff (m), and a
+    `_Band` of the poses only the offer band accepts (None without `offer_tolerance`)."""
+    band = _Band(poses, openings) if config.offer_criterion and config.offer_tolerance is not None else None
     poses, areas, reason = poses.copy(), areas.copy(), reason.copy()
     full = bool(np.all(openings >= gripper.max_opening))
     opens = None if full else openings     # None: the fully open hand's own (faster) tests
@@ -369,13 +398,20 @@ def _clear_poses(poses, widths, areas, reason, openings, points, normals, grid, 
         test = np.flatnonzero((reason == 1) & (areas.min(axis=1) >= floor))
         test = test[_pose_tests(poses[test], widths[test], np.zeros(len(test), np.int64), obstacles, gripper, config,
                                 None if opens is None else opens[test]) == 0]
-        cleared = test[area_accepted(areas[test], poses[test], widths[test], points, kdtree, gripper, config)]
+        if band is None:
+            cleared = test[area_accepted(areas[test], poses[test], widths[test], points, kdtree, gripper, config)]
+        else:
+            good, loose = area_accepted(areas[test], poses[test], widths[test], points, kdtree, gripper, config,
+                                        band=True)
+            band.keep(test, loose & ~good, poses[test], areas[test], 0.0)
+            cleared = test[good]
         reason[cleared] = Reason.AREA   # held back from the tests below, which they passed
     reason = _pose_tests(poses, widths, reason, obstacles, gripper, config, opens)
     reason[cleared] = 0
     backoff = np.zeros(len(poses))
-    _back_off(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles, gripper, config, opens)
+    _back_off(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles, gripper, config, opens,
+              band)
     if config.support_backoff and config.support_plane is not None:
         _back_off_to_support(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles,
-                             gripper, config, opens)
-    return poses, areas, reason, backoff
+                             gripper, config, opens, band)
+    return poses, areas, reason, backoff, band

@@ -71,8 +71,9 @@ def test_band_reads_a_face_4mm_off_the_pad_plane():
     np.testing.assert_allclose(narrow, 0.0)                            # 4 mm is outside 2.5 mm
     np.testing.assert_allclose(wide, gripper.pad_area)                # inside 5 mm: the whole pad
     areas = np.zeros((1, 2))                                          # what the 2.5 mm contact test read
-    assert area_accepted(areas, pose, width, pts, grid, gripper, PlannerConfig())[0]
-    assert not area_accepted(areas, pose, width, pts, grid, gripper, MAIN)[0]
+    strict, loose = area_accepted(areas, pose, width, pts, grid, gripper, PlannerConfig(), band=True)
+    assert not strict[0] and loose[0]                                 # only the band accepts it
+    assert not area_accepted(areas, pose, width, pts, grid, gripper, MAIN, band=True)[1][0]
 
 
 def test_phone_gets_tip_grasps_at_the_table(phone):

@@ -88,7 +88,7 @@ def test_offered_area_of_a_15mm_bar_is_15_by_25_mm2():
     areas = pad_contact_areas(pose[:, :3, 3], x, np.array([thick]), z, np.cross(x, z), np.zeros(1),
                               pts, nrm, tree, GRIPPER, PlannerConfig())[:, 0]
     np.testing.assert_allclose(areas, [[0.015 * 0.025] * 2])         # the pads touch all it offers
-    assert area_accepted(areas, pose, np.array([thick]), pts, tree, GRIPPER, PlannerConfig(), normals=nrm)[0]
+    assert area_accepted(areas, pose, np.array([thick]), pts, tree, GRIPPER, PlannerConfig())[0]
     assert not area_accepted(areas, pose, np.array([thick]), pts, tree, GRIPPER, PlannerConfig.paper())[0]
 
 
