@@ -14,14 +14,23 @@ the pads at the plates' tips touch 50-275 mm^2, so `offer_min_frac` is 0.4 (0.5 
 grasps on the phone); the floor of 3 cells (75 mm^2) keeps a contact that noise alone could
 fake off both pads. Friction holds the weight whatever the area (2 mu F = 40 N against 1-5 N
 here); what a small patch loses is torque, which the ranking weighs (rank.py).
+
+The touch band (issue 9, `offer_tolerance`, 5 mm = 2 sigma of the position noise): the silhouette
+spreads with the noise at every edge, the touch (points within 2.5 mm of the pad plane) does not,
+and the plane sits at voxel centres that a rounded edge pulls inward. On the phone, pads at the
+plates' tips (2 mm above the table) touched 0-150 mm^2 (median 75) of an offer of 250-400 mm^2:
+0 of 33 such poses passed; read within 5 mm, 14 do. The search (search.py) uses the band only for
+poses its strict test rejects at every opening and back-off, and ranks them last.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from opgrasp.planner.config import PlannerConfig
-from opgrasp.planner.contact import PointGrid, _covered_cells, ball_pairs, offered_cells
+from opgrasp.planner.contact import PointGrid, _covered_cells, ball_pairs, offered_cells, pad_contact_areas
 from opgrasp.planner.gripper import Gripper
 
 _CHUNK = 256   # poses per tree query: bounds the (pairs,) temporaries on dense clouds
@@ -62,22 +71,56 @@ def offered_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, tre
     return np.minimum(out, gripper.pad_area)
 
 
+def band_areas(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, normals, tree, gripper: Gripper,
+               config: PlannerConfig = PlannerConfig()) -> np.ndarray:
+    """(k, 2) m^2, what each pad of (k, 4, 4) poses touches within `offer_tolerance` of its plane
+    (the contact area of `contact.py` with that band). tree : a `contact.PointGrid` of (points,
+    normals) to reuse, or anything else (normals then needed)."""
+    band = dataclasses.replace(config, contact_tolerance=config.offer_tolerance)
+    grid = tree if isinstance(tree, PointGrid) else None
+    if grid is None and normals is None:
+        raise ValueError("band_areas needs the points' normals unless tree is a contact.PointGrid")
+    x, z = poses[:, :3, 0], poses[:, :3, 2]
+    return pad_contact_areas(poses[:, :3, 3], x, np.asarray(widths, dtype=float), z, np.cross(x, z), np.zeros(1),
+                             points, normals, grid, gripper, band)[:, 0]
+
+
 def area_accepted(areas: np.ndarray, poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
-                  tree: cKDTree, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> np.ndarray:
+                  tree: cKDTree, gripper: Gripper, config: PlannerConfig = PlannerConfig(),
+                  normals=None, band: bool = False):
     """(k,) bool: the paper's half-pad test on (k, 2) pad areas, or (with `offer_criterion`) the
-    offered-area test on the poses the paper's test rejects."""
+    offered-area test on the poses the paper's test rejects.
+
+    band : also return (k,) bool, the poses the offered-area test accepts when their touch is read
+    within `offer_tolerance` (issue 9; normals needed unless tree is a `PointGrid`): every pose
+    accepted, and those only the band accepts.
+    """
     touched = areas.min(axis=1)
     ok = touched >= config.min_contact_area_frac * gripper.pad_area
     if not config.offer_criterion:
+        return (ok, ok.copy()) if band else ok
+    test = np.flatnonzero(~ok)
+    ok[_offer_passes(test, touched, poses, widths, points, tree, gripper, config)] = True
+    if not band:
         return ok
-    test = np.flatnonzero(~ok & (touched >= config.offer_floor))
+    loose = ok.copy()
+    test = np.flatnonzero(~ok)
+    if config.offer_tolerance is not None and len(test):
+        wide = touched.copy()
+        wide[test] = band_areas(poses[test], widths[test], points, normals, tree, gripper, config).min(axis=1)
+        loose[_offer_passes(test, wide, poses, widths, points, tree, gripper, config)] = True
+    return ok, loose
+
+
+def _offer_passes(test, touched, poses, widths, points, tree, gripper: Gripper, config: PlannerConfig) -> np.ndarray:
+    """The indices among `test` whose smaller pad's `touched` (k,) m^2 passes the offered-area test."""
+    test = test[touched[test] >= config.offer_floor]
     # The offer is at most the pad (`offered_areas` caps it): a pad touching offer_min_frac of the
     # pad passes without it, and the silhouette is counted only until it rules a pose out.
     sure = touched[test] >= config.offer_min_frac * gripper.pad_area
-    ok[test[sure]] = True
-    test = test[~sure]
+    passed, test = [test[sure]], test[~sure]
     if len(test):
         limit = (touched[test] / config.offer_min_frac if config.offer_min_frac > 0 else None) if isinstance(tree, PointGrid) else None
         offered = offered_areas(poses[test], widths[test], points, tree, gripper, config, limit)
-        ok[test] = touched[test] >= config.offer_min_frac * offered
-    return ok
+        passed.append(test[touched[test] >= config.offer_min_frac * offered])
+    return np.concatenate(passed)
