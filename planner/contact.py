@@ -42,6 +42,8 @@ class PointGrid:
     points, normals : (n, 3), sorted by cell; origin : (3,) m, the lowest corner; size : m;
     shape : (3,) int, cells per axis; start : (cells + 1,) int, the points of cell c are
     start[c]:start[c + 1]. Cells along z are consecutive, so a box of cells is one run per (x, y).
+    columns : (6, n), points and normals transposed: the contact kernel reads each coordinate as
+    a contiguous run, which the compiler vectorises (~1.8x faster than rows of three, issue 12).
     """
 
     points: np.ndarray
@@ -50,6 +52,7 @@ class PointGrid:
     size: float
     shape: np.ndarray
     start: np.ndarray
+    columns: np.ndarray
 
 
 _MAX_GRID_CELLS = 1 << 22   # 4M cells (32 MB of starts): a larger bounding box gets coarser cells
@@ -71,7 +74,8 @@ def point_grid(points, normals, size: float) -> PointGrid:
     shape = np.floor(extent / size).astype(np.int64) + 1
     sorted_points, sorted_normals, start = _bucket(np.ascontiguousarray(points), np.ascontiguousarray(normals),
                                                    origin, size, shape)
-    return PointGrid(sorted_points, sorted_normals, origin, size, shape, start)
+    columns = np.ascontiguousarray(np.concatenate([sorted_points, sorted_normals], axis=1).T)
+    return PointGrid(sorted_points, sorted_normals, origin, size, shape, start, columns)
 
 
 @njit(cache=True, nogil=True)
@@ -133,7 +137,7 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
     n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
     n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
     count = _count_cells(pad_centers, np.tile(x_axes, (2, 1)), sign, np.tile(e1, (2, 1)), np.tile(e2, (2, 1)),
-                         np.cos(unique), np.sin(unique), grid.points, grid.normals, grid.origin, grid.size,
+                         np.cos(unique), np.sin(unique), grid.columns, grid.origin, grid.size,
                          grid.shape, grid.start, radius, config.contact_tolerance, config.facing_cos,
                          gripper.finger_width / 2, gripper.finger_length / 2, cell, n_y, n_z)
     areas = np.minimum(count * cell * cell, gripper.pad_area).reshape(2, m, len(unique)).transpose(1, 2, 0)
@@ -141,10 +145,16 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
 
 
 @njit(cache=True, nogil=True)
-def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, points, normals, origin, size, shape, start,
+def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, columns, origin, size, shape, start,
                  radius, tol, facing_cos, half_w, half_l, cell, n_y, n_z):   # pragma: no cover (compiled)
     """(pads, r) pad cells holding a touching point; the arithmetic of `_touching_points` and
-    `_covered_cells`, operation for operation, so the counts are theirs."""
+    `_covered_cells`, operation for operation, so the counts are theirs.
+
+    Branch-free (issue 12): whether a point passes the ball, tolerance and facing tests is random,
+    so a branch per test is mispredicted about half the time. Each pad's scanned points are tested
+    with no branch, the passing ones' (u, v) compacted into a buffer, and their cell slots for
+    each rotation computed in a loop the compiler vectorises before the scattered marks
+    (an outside point marks the spare slot): ~2x faster on the box."""
     n_pads, r = pad_centers.shape[0], cos_a.shape[0]
     n_cells = n_y * n_z
     counts = np.zeros((n_pads, r), np.int64)
@@ -153,44 +163,51 @@ def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, points, normal
     r2 = radius * radius
     lo = np.zeros(3, np.int64)
     hi = np.zeros(3, np.int64)
+    n = columns.shape[1]
+    px, py, pz, nx, ny, nz = columns[0], columns[1], columns[2], columns[3], columns[4], columns[5]
+    us, vs = np.empty(n), np.empty(n)
+    slots = np.empty(n, np.int64)
     for p in range(n_pads):
         covered[:] = False
-        c = pad_centers[p]
+        c0, c1, c2 = pad_centers[p, 0], pad_centers[p, 1], pad_centers[p, 2]
         x0, x1, x2 = x_axes[p, 0], x_axes[p, 1], x_axes[p, 2]
+        a0, a1, a2 = e1[p, 0], e1[p, 1], e1[p, 2]
+        b0, b1, b2 = e2[p, 0], e2[p, 1], e2[p, 2]
+        s = sign[p]
         for d in range(3):
             # Only the ball's slab within `tol` of the pad plane can touch: its extent along world
             # axis d is radius * sqrt(1 - x_d^2) + tol * |x_d| (a hair wider for rounding), which
             # scans ~1/3 of the ball's cube of cells for a face-aligned pad.
             xd = x_axes[p, d]
             reach = min(radius, radius * np.sqrt(max(1.0 - xd * xd, 0.0)) + tol * abs(xd)) * (1 + 1e-9) + 1e-12
-            lo[d] = max(int(np.floor((c[d] - reach - origin[d]) / size)), 0)
-            hi[d] = min(int(np.floor((c[d] + reach - origin[d]) / size)), shape[d] - 1)
+            lo[d] = max(int(np.floor((pad_centers[p, d] - reach - origin[d]) / size)), 0)
+            hi[d] = min(int(np.floor((pad_centers[p, d] + reach - origin[d]) / size)), shape[d] - 1)
         if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
             continue                                    # the slab misses the points' box
+        m = 0
         for i in range(lo[0], hi[0] + 1):
             for j in range(lo[1], hi[1] + 1):
                 base = (i * shape[1] + j) * shape[2]
                 for q in range(start[base + lo[2]], start[base + hi[2] + 1]):
-                    r0 = points[q, 0] - c[0]
-                    r1 = points[q, 1] - c[1]
-                    r2_ = points[q, 2] - c[2]
-                    if r0 * r0 + r1 * r1 + r2_ * r2_ > r2:
-                        continue
-                    if abs(r0 * x0 + r1 * x1 + r2_ * x2) > tol:
-                        continue
-                    if sign[p] * (normals[q, 0] * x0 + normals[q, 1] * x1 + normals[q, 2] * x2) < facing_cos:
-                        continue
-                    u = r0 * e1[p, 0] + r1 * e1[p, 1] + r2_ * e1[p, 2]
-                    v = r0 * e2[p, 0] + r1 * e2[p, 1] + r2_ * e2[p, 2]
-                    for a in range(r):
-                        # Branch-free (whether a point lands on the pad is random: a branch would
-                        # be mispredicted half the time): an outside point marks the spare slot.
-                        iy = np.floor((u * sin_a[a] - v * cos_a[a] + half_w) / cell)
-                        iz = np.floor((u * cos_a[a] + v * sin_a[a] + half_l) / cell)
-                        cy = min(max(iy, 0.0), n_y - 1.0)
-                        cz = min(max(iz, 0.0), n_z - 1.0)
-                        slot = a * n_cells + int(cy) * n_z + int(cz)
-                        covered[slot if (cy == iy) & (cz == iz) else spare] = True
+                    r0 = px[q] - c0
+                    r1 = py[q] - c1
+                    r2_ = pz[q] - c2
+                    touch = ((r0 * r0 + r1 * r1 + r2_ * r2_ <= r2) & (abs(r0 * x0 + r1 * x1 + r2_ * x2) <= tol)
+                             & (s * (nx[q] * x0 + ny[q] * x1 + nz[q] * x2) >= facing_cos))
+                    us[m] = r0 * a0 + r1 * a1 + r2_ * a2
+                    vs[m] = r0 * b0 + r1 * b1 + r2_ * b2
+                    m += touch                          # kept only where it touches
+        for a in range(r):
+            ca, sa, first = cos_a[a], sin_a[a], a * n_cells
+            for t in range(m):
+                iy = np.floor((us[t] * sa - vs[t] * ca + half_w) / cell)
+                iz = np.floor((us[t] * ca + vs[t] * sa + half_l) / cell)
+                cy = min(max(iy, 0.0), n_y - 1.0)
+                cz = min(max(iz, 0.0), n_z - 1.0)
+                inside = (cy == iy) & (cz == iz)
+                slots[t] = (first + int(cy) * n_z + int(cz)) * inside + spare * (1 - inside)
+            for t in range(m):
+                covered[slots[t]] = True
         for a in range(r):
             counts[p, a] = covered[a * n_cells:(a + 1) * n_cells].sum()
     return counts
