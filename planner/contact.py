@@ -105,9 +105,10 @@ def _bucket(points, normals, origin, size, shape):   # pragma: no cover (compile
 
 
 def contact_grid(points, normals, gripper: Gripper, config: PlannerConfig) -> PointGrid:
-    """The grid the contact kernel searches: cells of half the pad's query radius (a pad's ball
-    then spans ~5 cells a side; whole-radius cells scan ~1.5x more points, measured on the box)."""
-    return point_grid(points, normals, _query_radius(gripper, config) / 2)
+    """The grid the contact kernel searches: cells of a quarter of the pad's query radius (7 mm
+    for the plate hand; measured on the box: whole-radius cells scan ~1.5x more points than half-
+    radius ones, and quarter-radius cells take ~10 % less time than half-radius ones)."""
+    return point_grid(points, normals, _query_radius(gripper, config) / 4)
 
 
 def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, tree=None,
@@ -166,6 +167,8 @@ def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, columns, origi
     n = columns.shape[1]
     px, py, pz, nx, ny, nz = columns[0], columns[1], columns[2], columns[3], columns[4], columns[5]
     us, vs = np.empty(n), np.empty(n)
+    ext_y = max(half_w, n_y * cell - half_w)        # the cell grid's half extents (it may overhang)
+    ext_z = max(half_l, n_z * cell - half_l)
     slots = np.empty(n, np.int64)
     for p in range(n_pads):
         covered[:] = False
@@ -179,7 +182,15 @@ def _count_cells(pad_centers, x_axes, sign, e1, e2, cos_a, sin_a, columns, origi
             # axis d is radius * sqrt(1 - x_d^2) + tol * |x_d| (a hair wider for rounding), which
             # scans ~1/3 of the ball's cube of cells for a face-aligned pad.
             xd = x_axes[p, d]
-            reach = min(radius, radius * np.sqrt(max(1.0 - xd * xd, 0.0)) + tol * abs(xd)) * (1 + 1e-9) + 1e-12
+            # The pad's cell grid, turned to each rotation, within `tol` of its plane is
+            # smaller still (a back-off's single rotation: ~1/4 fewer points scanned).
+            rect = 0.0
+            for a in range(r):
+                ydir = sin_a[a] * e1[p, d] - cos_a[a] * e2[p, d]
+                zdir = cos_a[a] * e1[p, d] + sin_a[a] * e2[p, d]
+                rect = max(rect, abs(ydir) * ext_y + abs(zdir) * ext_z)
+            reach = min(radius, radius * np.sqrt(max(1.0 - xd * xd, 0.0)) + tol * abs(xd),
+                        rect + tol * abs(xd)) * (1 + 1e-9) + 1e-12
             lo[d] = max(int(np.floor((pad_centers[p, d] - reach - origin[d]) / size)), 0)
             hi[d] = min(int(np.floor((pad_centers[p, d] + reach - origin[d]) / size)), shape[d] - 1)
         if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +20,21 @@ DEFAULT_DENSITY = 900.0
 DEFAULT_MASS_SOURCE = f"default density {DEFAULT_DENSITY:g} kg/m^3 (no mass stated)"
 
 
+@lru_cache(maxsize=1)
 def _objects_dir() -> Path:
     import opgrasp.assets
     return Path(opgrasp.assets.__file__).resolve().parent / "objects"
 
 
 def builtin_names() -> list[str]:
-    return sorted(p.stem for p in _objects_dir().glob("*.json"))
+    return list(_builtin_names())
+
+
+@lru_cache(maxsize=1)
+def _builtin_names() -> tuple[str, ...]:
+    """The asset folder's builtins, listed once per process (a glob and path resolution per call
+    were ~0.1 ms of every `plan("box")`, issue 12)."""
+    return tuple(sorted(p.stem for p in _objects_dir().glob("*.json")))
 
 
 @dataclass(frozen=True)
@@ -114,20 +123,43 @@ def load_builtin(name: str) -> ObjectModel:
     known = builtin_names()
     if name not in known:   # never a path: `builtin:../../x` must not reach outside the assets folder
         raise OpgraspError(f"unknown object '{name}'; builtin objects are: {', '.join(known)}")
-    spec = json.loads((_objects_dir() / f"{name}.json").read_text())
+    spec = json.loads(_builtin_text(name))
     obj = object_from_parts(name, spec["parts"], density=spec.get("density", DEFAULT_DENSITY),
                             points_count=spec.get("points_count"), source=f"builtin:{name}")
     return with_mass(obj, mass=spec.get("mass"), source=spec.get("mass_source", DEFAULT_MASS_SOURCE))
 
 
+@lru_cache(maxsize=None)
+def _builtin_text(name: str) -> str:
+    return (_objects_dir() / f"{name}.json").read_text()
+
+
 def object_from_parts(name: str, parts, *, density: float = DEFAULT_DENSITY,
                       points_count: int | None = None, source: str | None = None) -> ObjectModel:
     """An object made of primitive parts (their union), e.g. a cylinder of custom size in a test."""
+    # Built once per distinct parts list and copied (with what trimesh has computed of it, which
+    # the copy's own changes never write back): building the box's mesh was ~0.5 ms of every
+    # `plan("box")` (issue 12); a union of parts costs far more.
+    try:
+        key = json.dumps(list(parts), sort_keys=True)
+    except TypeError:                    # e.g. numpy arrays in the parts: built afresh
+        key = None
+    mesh = _merged_mesh(list(parts)) if key is None else _parts_mesh(key).copy(include_cache=True)
+    return ObjectModel(name=name, source=source or f"parts:{name}", mesh=mesh, density=density,
+                       parts=tuple(dict(p) for p in parts), points_count=points_count)
+
+
+@lru_cache(maxsize=64)
+def _parts_mesh(parts_json: str) -> trimesh.Trimesh:
+    """The merged mesh of parts given as JSON; never handed out itself, only copies of it."""
+    return _merged_mesh(json.loads(parts_json))
+
+
+def _merged_mesh(parts: list) -> trimesh.Trimesh:
     meshes = [part_mesh(p) for p in parts]
     mesh = meshes[0] if len(meshes) == 1 else trimesh.boolean.union(meshes, engine="manifold")
     mesh.merge_vertices()
-    return ObjectModel(name=name, source=source or f"parts:{name}", mesh=mesh, density=density,
-                       parts=tuple(dict(p) for p in parts), points_count=points_count)
+    return mesh
 
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
