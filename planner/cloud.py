@@ -27,15 +27,20 @@ class OrientedCloud:
             raise OpgraspError(f"oriented points must be N x 6 (x y z nx ny nz); got points {p.shape}, normals {n.shape}")
         if len(p) == 0:
             raise OpgraspError("the point cloud is empty; give at least a few hundred oriented points")
-        if not (np.isfinite(p).all() and np.isfinite(n).all()):
-            bad = int((~np.isfinite(np.hstack([p, n])).all(axis=1)).sum())
-            raise OpgraspError(f"the point cloud has {bad} rows with NaN or inf; remove them before planning")
-        length = np.linalg.norm(n, axis=1)
-        if (length < 1e-6).any():
-            raise OpgraspError(f"{int((length < 1e-6).sum())} normals have zero length; "
-                               "every point needs a surface normal (estimate normals first)")
+        # One compiled pass (issue 12: the numpy checks were ~0.2 ms of every 8,400-point plan);
+        # on a bad row the numpy path below counts the rows for the message.
+        unit = _unit_normals(np.ascontiguousarray(p), np.ascontiguousarray(n))
+        if unit is None:
+            if not (np.isfinite(p).all() and np.isfinite(n).all()):
+                bad = int((~np.isfinite(np.hstack([p, n])).all(axis=1)).sum())
+                raise OpgraspError(f"the point cloud has {bad} rows with NaN or inf; remove them before planning")
+            length = np.linalg.norm(n, axis=1)
+            if (length < 1e-6).any():
+                raise OpgraspError(f"{int((length < 1e-6).sum())} normals have zero length; "
+                                   "every point needs a surface normal (estimate normals first)")
+            unit = n / length[:, None]
         object.__setattr__(self, "points", p)
-        object.__setattr__(self, "normals", n / length[:, None])
+        object.__setattr__(self, "normals", unit)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -44,6 +49,29 @@ class OrientedCloud:
         """The cloud moved by a 4x4 rigid transform."""
         t = np.asarray(transform, dtype=float)
         return OrientedCloud(self.points @ t[:3, :3].T + t[:3, 3], self.normals @ t[:3, :3].T)
+
+
+@njit(cache=True, nogil=True)
+def _unit_rows(points, normals, out):   # pragma: no cover (compiled)
+    """out = normals / |normals| row by row, in numpy's order of operations (`np.linalg.norm` sums
+    the squares left to right); False at the first non-finite value or normal under 1e-6 long."""
+    for i in range(points.shape[0]):
+        for a in range(3):
+            if not (np.isfinite(points[i, a]) and np.isfinite(normals[i, a])):
+                return False
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        length = np.sqrt((n0 * n0 + n1 * n1) + n2 * n2)
+        if length < 1e-6:
+            return False
+        out[i, 0], out[i, 1], out[i, 2] = n0 / length, n1 / length, n2 / length
+    return True
+
+
+def _unit_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray | None:
+    """Unit normals of an (n, 3) cloud, or None when a value is not finite or a normal has zero
+    length (the caller then says which)."""
+    out = np.empty_like(normals)
+    return out if _unit_rows(points, normals, out) else None
 
 
 # Arrays of a million points are tens of MB: glibc serves blocks over its mmap threshold (at most
@@ -140,6 +168,9 @@ def _sampled_face_normals(mesh: trimesh.Trimesh, faces: np.ndarray, crosses: np.
     return padded[back.reshape(-1)]
 
 
+_CACHED_FACES = 4096   # faces whose area table (32 kB) stays in L1/L2: sorting the queries first only costs
+
+
 def sample_surface(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator,
                    areas: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`trimesh.sample.sample_surface(mesh, count, seed=rng)`, draw for draw and bit for bit, but
@@ -148,9 +179,12 @@ def sample_surface(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator,
     areas : (f,) `mesh.area_faces` (from `_face_crosses`) when the caller has them."""
     weight_cum = np.cumsum(_face_crosses(mesh)[1] if areas is None else areas)
     pick = rng.random(count) * weight_cum[-1]
-    order = np.argsort(pick)                     # sorted queries walk the table once: no cache misses
-    face_index = np.empty(count, dtype=np.intp)
-    face_index[order] = np.searchsorted(weight_cum, pick[order])
+    if len(weight_cum) <= _CACHED_FACES:         # the table sits in cache: look up directly
+        face_index = np.searchsorted(weight_cum, pick).astype(np.intp, copy=False)
+    else:
+        order = np.argsort(pick)                 # sorted queries walk the table once: no cache misses
+        face_index = np.empty(count, dtype=np.intp)
+        face_index[order] = np.searchsorted(weight_cum, pick[order])
     lengths = rng.random((count, 2))
     points = _surface_points(np.ascontiguousarray(mesh.vertices, dtype=np.float64),
                              np.ascontiguousarray(mesh.faces, dtype=np.int64), face_index, lengths)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from pathlib import Path
 
 from opgrasp.errors import OpgraspError
@@ -17,6 +18,7 @@ REQUIRED = ("max_opening", "finger_width", "finger_length", "finger_thickness")
 LIMITS = {"length": 0.5, "max_grip_force": 5000.0, "mass": 20.0}
 
 
+@lru_cache(maxsize=1)
 def _asset_dir() -> Path:
     import opgrasp.assets
     return Path(opgrasp.assets.__file__).resolve().parent / "grippers"
@@ -75,7 +77,18 @@ def load_gripper(name_or_path: str = "plate") -> Gripper:
     """Read a gripper JSON by builtin name (`plate`, `franka`, `robotiq-2f85`) or path."""
     path = Path(name_or_path)
     if not path.suffix:
-        path = _asset_dir() / f"{name_or_path}.json"
+        return _builtin_gripper(str(name_or_path))
+    return _read_gripper(path)
+
+
+@lru_cache(maxsize=None)
+def _builtin_gripper(name: str) -> Gripper:
+    """A builtin asset, read once per process (a Gripper is immutable)."""
+    return _read_gripper(_asset_dir() / f"{name}.json", name)
+
+
+def _read_gripper(path: Path, name_or_path=None) -> Gripper:
+    name_or_path = path if name_or_path is None else name_or_path
     if not path.is_file():
         known = gripper_names()
         raise OpgraspError(f"gripper '{name_or_path}' not found; use one of {known} or a JSON path")
