@@ -18,6 +18,8 @@ core's work (`cpu_fraction_of_limit`, `cpu_seconds_per_object`).
 `os.getloadavg()` is recorded with every number: the machine is shared, numbers are under load.
 
 Run: python -m opgrasp.experiments.bench_validate [--objects box,cylinder,MESH.stl] [-k 20] [-n 8] [-o PATH]
+     [--baseline REV [--baseline-only]]   (HEAD's rollout engines against revision REV's, each in a
+     fresh interpreter, rounds alternating; outcomes compared trial by trial: `against_baseline`)
      [--warp | --warp-only] [--warp-worlds 160,1024,8192] [--warp-device cuda:0]   (the [gpu] extra)
      python -m opgrasp.experiments.bench_validate --adaptive assets/objects/everyday   (the adaptive rule's
      cost against the fixed 20 x 8 per object: bench_validate_adaptive.json)
@@ -158,6 +160,53 @@ def bench_object(ref: str, k: int, n: int, rounds: int) -> dict:
                           "seconds_per_object_2_threads": secs("rollout_2") <= GOALS["seconds_per_object_2_threads"]}}
 
 
+def worker(args: dict) -> dict:
+    """`--worker` mode: the rollout engines of whichever `opgrasp` this interpreter imports (the
+    current tree or a baseline revision, experiments/legacy.py) on one object's trials."""
+    obj, gripper, poses, mu, mass = _trials(args["ref"], args["k"], args["n"])
+    _engine("rollout_1", obj, gripper, poses[:4], mu[:4], mass[:4])      # warm caches (coacd, imports)
+    out = {"opgrasp_file": __import__("opgrasp").__file__}
+    for name in args["engines"]:
+        outcomes, out[name] = _engine(name, obj, gripper, poses, mu, mass)
+        out[name]["outcomes"] = outcomes
+    return out
+
+
+def against_baseline(ref: str, k: int, n: int, rounds: int, baseline: str) -> dict:
+    """The rollout engines of the committed HEAD and of revision `baseline`, each in a fresh
+    interpreter (experiments/legacy.py), rounds alternating which side goes first so both see the
+    same load; medians over rounds, and whether every trial's outcome is the same on both sides."""
+    from opgrasp.experiments.legacy import current_package, git_revision, legacy_package, run_worker
+    sides = {"current": current_package(), "baseline": legacy_package(baseline)}
+    args = {"ref": ref, "k": k, "n": n, "engines": ["rollout_1", "rollout_2"]}
+    runs = {side: [] for side in sides}
+    for r in range(rounds):
+        for side in (("current", "baseline") if r % 2 == 0 else ("baseline", "current")):
+            runs[side].append(run_worker(Path(__file__), args, sides[side]))
+    med = (lambda side, engine, key: float(np.median([row[engine][key] for row in runs[side]])))
+    out = {"revisions": {"current": git_revision("HEAD"), "baseline": git_revision(baseline)},
+           "opgrasp_files": {side: rows[0]["opgrasp_file"] for side, rows in runs.items()}}
+    for side in sides:
+        out[side] = {engine: {"median_seconds": med(side, engine, "seconds"),
+                              "median_cpu_seconds": med(side, engine, "cpu_seconds"),
+                              "seconds": [row[engine]["seconds"] for row in runs[side]],
+                              "load_before": [row[engine]["load_before"] for row in runs[side]]}
+                     for engine in args["engines"]}
+        out[side]["speedup_2_threads_incl_startup"] = (out[side]["rollout_1"]["median_seconds"]
+                                                       / out[side]["rollout_2"]["median_seconds"])
+    out["speedup_vs_baseline"] = {engine: out["baseline"][engine]["median_seconds"] / out["current"][engine]["median_seconds"]
+                                  for engine in args["engines"]}
+    first = {side: rows[0] for side, rows in runs.items()}
+    out["same_outcomes"] = {engine: sum(a == b for a, b in zip(first["current"][engine]["outcomes"],
+                                                               first["baseline"][engine]["outcomes"]))
+                            for engine in args["engines"]}
+    out["trials"] = len(first["current"]["rollout_1"]["outcomes"])
+    out["goals_met_current"] = {
+        "speedup_2_threads_incl_startup": out["current"]["speedup_2_threads_incl_startup"] >= GOALS["speedup_2_threads_incl_startup"],
+        "seconds_per_object_2_threads": out["current"]["rollout_2"]["median_seconds"] <= GOALS["seconds_per_object_2_threads"]}
+    return out
+
+
 def agreement(refs: list[str], k: int, n: int) -> dict:
     """Outcomes of rollout vs the per-step reference on seeded perturbed trials, both protocols."""
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
@@ -265,7 +314,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--warp-device", default=None, help="Warp device (default: Warp's, a GPU when present)")
     ap.add_argument("--adaptive", default="", help="a batch spec (e.g. assets/objects/everyday): only the "
                     "adaptive rule's cost against the fixed 20 x 8, written to bench_validate_adaptive.json")
+    ap.add_argument("--baseline", default="", help="git revision whose rollout engine to time against the "
+                    "committed HEAD's, each in a fresh interpreter, rounds alternating (written under 'against_baseline')")
+    ap.add_argument("--baseline-only", action="store_true", help="only the comparison with --baseline")
     ap.add_argument("-o", "--out", default="experiments/results/bench_validate.json")
+    argv = __import__("sys").argv[1:] if argv is None else argv
+    if argv[:1] == ["--worker"]:
+        print(json.dumps(worker(json.loads(argv[1]))))
+        return {}
     args = ap.parse_args(argv)
     if args.adaptive:
         res = {"machine": machine_info(), "cores_available": len(os.sched_getaffinity(0)), "spec": args.adaptive,
@@ -280,7 +336,13 @@ def main(argv=None) -> dict:
            "note": "shared machine (8 engineers on 2 cores): every number is under load; compare within a row",
            "protocol": "table", "k": args.k, "n": args.n, "goals": GOALS, "load_before": os.getloadavg(), "objects": {}}
     for ref in args.objects.split(","):
-        if not args.warp_only:
+        if args.baseline:
+            out.setdefault("against_baseline", {})[ref] = row = against_baseline(ref, args.k, args.n, args.rounds,
+                                                                                args.baseline)
+            print(ref, "against", args.baseline, json.dumps({k: v for k, v in row.items() if k not in ("current", "baseline")}),
+                  {side: {e: round(row[side][e]["median_seconds"], 3) for e in ("rollout_1", "rollout_2")}
+                   for side in ("current", "baseline")}, flush=True)
+        if not args.warp_only and not args.baseline_only:
             out["objects"][ref] = bench_object(ref, args.k, args.n, args.rounds)
             print(ref, json.dumps({k: v for k, v in out["objects"][ref].items()
                                    if k not in ("rounds", "hardware_2proc_scaling")}), flush=True)

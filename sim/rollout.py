@@ -212,9 +212,13 @@ class PreparedTrial:
     sample_ends: list
 
 
-def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, opening=None) -> PreparedTrial:
-    """opening : m, the pads' pre-grasp separation (None: fully open)."""
-    model = copy.copy(scene.model)
+def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, opening=None,
+                  model=None) -> PreparedTrial:
+    """opening : m, the pads' pre-grasp separation (None: fully open). model : a copy of the scene's
+    model to reuse (a finished trial's: what a trial changes in it, the hand orientation, friction
+    and mass, is set afresh here, and mj_setConst recomputes what follows from them); None: a new
+    copy (0.5 ms, half of preparing a trial)."""
+    model = copy.copy(scene.model) if model is None else model
     perturb_model(scene, model, friction, mass_scale)
     hand_rot, state0, sens0 = _initial_with(scene, model, data, pose, obj_q, opening)
     _, ctrl, force, ends = _schedule(scene, hand_rot, scene.protocol == "table", scene.object_mass * mass_scale)
@@ -247,10 +251,14 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
     datas = [mujoco.MjData(scene.model) for _ in range(threads)]
     scratch = mujoco.MjData(scene.model)       # for preparing trials while a rollout runs
     spec = int(mujoco.mjtState.mjSTATE_CTRL) | (0 if table else int(mujoco.mjtState.mjSTATE_XFRC_APPLIED))
+    bounds = _batches(n, batch)
+    # Issue 12: one batch in flight while the next is prepared, so two slots of model copies and
+    # output arrays serve every batch (fresh 20 MB outputs per batch were paid in page faults).
+    slots = [_Slot(scene, max(hi - lo for lo, hi in bounds)) for _ in range(1 if threads == 1 else 2)]
 
-    def prepare(lo, hi):
-        trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q, openings[i])
-                  for i in range(lo, hi)]
+    def prepare(lo, hi, slot):
+        trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q, openings[i],
+                                slot.model(j)) for j, i in enumerate(range(lo, hi))]
         control = np.array([tr.ctrl if tr.force is None else _with_force(scene, tr.ctrl, tr.force) for tr in trials])
         return trials, control
 
@@ -264,33 +272,69 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
             progress(len(trials))
 
     out: list[dict] = []
-    bounds = [(lo, min(n, lo + batch)) for lo in range(0, n, batch)]
     if threads == 1:     # one core: everything in this thread
         for lo, hi in bounds:
-            trials, control = prepare(lo, hi)
+            trials, control = prepare(lo, hi, slots[0])
             judge(trials, mj_rollout.rollout([tr.model for tr in trials], datas[0],
                                              np.array([tr.state0 for tr in trials]), control, control_spec=spec,
-                                             initial_warmstart=np.zeros((hi - lo, scene.model.nv))))
+                                             initial_warmstart=np.zeros((hi - lo, scene.model.nv)),
+                                             **slots[0].outputs(hi - lo)))
         return out
     # Several threads: the C++ pool steps one batch (GIL released) while this thread prepares the
     # next and judges the previous, so the pool never waits for Python.
     from concurrent.futures import ThreadPoolExecutor
     with mj_rollout.Rollout(nthread=threads) as pool, ThreadPoolExecutor(1) as runner:
-        def launch(trials, control):
+        def launch(trials, control, slot):
             return runner.submit(pool.rollout, [tr.model for tr in trials], datas,
                                  np.array([tr.state0 for tr in trials]), control, control_spec=spec,
-                                 initial_warmstart=np.zeros((len(trials), scene.model.nv)))
+                                 initial_warmstart=np.zeros((len(trials), scene.model.nv)),
+                                 **slot.outputs(len(trials)))
         prev = None
-        for lo, hi in bounds:
-            trials, control = prepare(lo, hi)
+        for b, (lo, hi) in enumerate(bounds):
+            slot = slots[b % 2]               # the slot the batch before the previous one has left
+            trials, control = prepare(lo, hi, slot)
             if prev is not None:
                 result = prev[1].result()
-            running = (trials, launch(trials, control))
+            running = (trials, launch(trials, control, slot))
             if prev is not None:
                 judge(prev[0], result)
             prev = running
         judge(prev[0], prev[1].result())
     return out
+
+
+def _batches(n: int, batch: int) -> list[tuple[int, int]]:
+    """(lo, hi) of the batches of n trials: a first one of a quarter batch, so the pool starts
+    stepping soon, then full ones, and a last one no larger than the first, since preparing the
+    first and judging the last run alone (issue 12)."""
+    head = max(1, batch // 4)
+    sizes = [min(n, head)]
+    while sum(sizes) < n:
+        sizes.append(min(batch, n - sum(sizes)))
+    if len(sizes) > 2 and sizes[-1] > head:
+        sizes[-1:] = [sizes[-1] - head, head]
+    edges = np.cumsum([0] + sizes)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+class _Slot:
+    """Model copies and rollout output arrays for one batch in flight, reused batch after batch."""
+
+    def __init__(self, scene: Scene, size: int):
+        self.scene, self.models = scene, []
+        nstep = len(_schedule(scene, np.eye(3), scene.protocol == "table", scene.object_mass)[0])
+        m = scene.model
+        self.state = np.empty((size, nstep, mujoco.mj_stateSize(m, _STATE)))
+        self.sensordata = np.empty((size, nstep, m.nsensordata))
+
+    def model(self, j: int):
+        while len(self.models) <= j:
+            self.models.append(copy.copy(self.scene.model))
+        return self.models[j]
+
+    def outputs(self, size: int) -> dict:
+        """The first `size` trials' output arrays (rollout writes every step of every trial)."""
+        return {"state": self.state[:size], "sensordata": self.sensordata[:size]}
 
 
 def _initial_with(scene, model, data, pose, obj_q, opening=None):
