@@ -5,7 +5,7 @@ against the previous implementation in the same run.
                                                 [--baseline REV]
 
 One core (numpy/BLAS threads pinned to 1). The current tree (the committed HEAD) and the baseline
-revision (`experiments/legacy.py`; default `legacy.PREVIOUS`, main before this round of issue 12)
+revision (`experiments/legacy.py`; default `ROUND3`, main before issue 12's third round)
 run the same worker in fresh interpreters, alternating rounds so both see the same load; min and
 median over all runs of wall and process CPU time, and the load average before and after. Cases:
 `plan_cloud` on the box's 8,400 points with the paper preset, the paper's search alone and the
@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 GOALS = {"box_end_to_end_s": 0.020, "one_million_points_s": 0.5}
+ROUND3 = "300ab5e"   # main before issue 12's third round (the branch point of `speed3`)
 CASES = ("box_8400", "box_8400_paper_search", "box_8400_everyday_default")
 COUNTS = ("points", "voxels_occupied", "voxels", "voxels_pruned", "candidates", "rejected")
 
@@ -135,9 +136,9 @@ def first_call(package: Path) -> dict:
 
 
 def bench(repeat: int = 15, rounds: int = 3, sizes=(10_000, 100_000, 1_000_000), baseline: str | None = None) -> dict:
-    from opgrasp.experiments.legacy import PREVIOUS, current_package, git_revision, legacy_package, run_worker
+    from opgrasp.experiments.legacy import current_package, git_revision, legacy_package, run_worker
     from opgrasp.machine import machine_info
-    baseline = baseline or PREVIOUS
+    baseline = baseline or ROUND3
     sides = {"current": current_package(), "baseline": legacy_package(baseline)}
     args = {"repeat": max(1, repeat // rounds), "repeat_large": 1, "sizes": list(sizes)}
     load = [os.getloadavg()]
@@ -187,7 +188,7 @@ def main(argv=None):
     parser.add_argument("-o", "--output", default="experiments/results/bench_planner.json")
     parser.add_argument("--repeat", type=int, default=15, help="runs per case and side, over all rounds")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--baseline", default=None, help="git revision to compare with (default: legacy.PREVIOUS)")
+    parser.add_argument("--baseline", default=None, help=f"git revision to compare with (default: {ROUND3})")
     parser.add_argument("--sizes", type=int, nargs="*", default=[10_000, 100_000, 1_000_000])
     args = parser.parse_args(argv)
     result = bench(args.repeat, args.rounds, tuple(args.sizes), baseline=args.baseline)
