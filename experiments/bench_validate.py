@@ -91,8 +91,10 @@ def _engine(name: str, obj, gripper, poses, mu, mass) -> tuple[list[str], dict]:
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
     from opgrasp.sim.scene import build_scene
     from opgrasp.sim.trial import perturbed, settle
+    import resource
     load0 = os.getloadavg()
-    t0, c0 = time.perf_counter(), time.process_time()
+    faults0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
     if name == "step":
         scene = build_scene(obj, gripper, None, "table")
         settle(scene)
@@ -104,9 +106,12 @@ def _engine(name: str, obj, gripper, poses, mu, mass) -> tuple[list[str], dict]:
         scene = build_rollout_scene(obj, gripper, None, "table")
         out = [r["outcome"] for r in run_trials(scene, poses, friction=mu, mass_scale=mass,
                                                 threads=int(name.split("_")[1]))]
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return out, {"seconds": wall, "cpu_seconds": cpu, "trials_per_second": len(poses) / wall,
-                 "load_before": load0, "load_after": os.getloadavg()}
+    wall, cpu, main_cpu = time.perf_counter() - t0, time.process_time() - c0, time.thread_time() - m0
+    # Load-independent measures of what runs beside the stepping: this thread's CPU (scene
+    # build, preparing and judging trials) and the page faults of fresh memory.
+    return out, {"seconds": wall, "cpu_seconds": cpu, "main_thread_cpu_seconds": main_cpu,
+                 "minor_page_faults": resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults0,
+                 "trials_per_second": len(poses) / wall, "load_before": load0, "load_after": os.getloadavg()}
 
 
 def bench_object(ref: str, k: int, n: int, rounds: int) -> dict:
@@ -189,6 +194,8 @@ def against_baseline(ref: str, k: int, n: int, rounds: int, baseline: str) -> di
     for side in sides:
         out[side] = {engine: {"median_seconds": med(side, engine, "seconds"),
                               "median_cpu_seconds": med(side, engine, "cpu_seconds"),
+                              "median_main_thread_cpu_seconds": med(side, engine, "main_thread_cpu_seconds"),
+                              "median_minor_page_faults": med(side, engine, "minor_page_faults"),
                               "seconds": [row[engine]["seconds"] for row in runs[side]],
                               "load_before": [row[engine]["load_before"] for row in runs[side]]}
                      for engine in args["engines"]}
@@ -340,8 +347,9 @@ def main(argv=None) -> dict:
             out.setdefault("against_baseline", {})[ref] = row = against_baseline(ref, args.k, args.n, args.rounds,
                                                                                 args.baseline)
             print(ref, "against", args.baseline, json.dumps({k: v for k, v in row.items() if k not in ("current", "baseline")}),
-                  {side: {e: round(row[side][e]["median_seconds"], 3) for e in ("rollout_1", "rollout_2")}
-                   for side in ("current", "baseline")}, flush=True)
+                  {side: {e: {k: round(row[side][e][f"median_{k}"], 3) for k in
+                              ("seconds", "cpu_seconds", "main_thread_cpu_seconds", "minor_page_faults")}
+                          for e in ("rollout_1", "rollout_2")} for side in ("current", "baseline")}, flush=True)
         if not args.warp_only and not args.baseline_only:
             out["objects"][ref] = bench_object(ref, args.k, args.n, args.rounds)
             print(ref, json.dumps({k: v for k, v in out["objects"][ref].items()
