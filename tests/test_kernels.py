@@ -342,3 +342,29 @@ def test_malloc_tuning_only_for_large_clouds_and_can_be_turned_off(monkeypatch):
     assert cloud.reuse_freed_memory(10 * cloud.LARGE_CLOUD) is False
     monkeypatch.delenv("OPGRASP_NO_MALLOC_TUNING")
     assert cloud.reuse_freed_memory(cloud.LARGE_CLOUD) is sys.platform.startswith("linux")
+
+
+def test_cloud_normals_are_numpys_unit_normals_bit_for_bit():
+    from opgrasp.errors import OpgraspError
+    from opgrasp.planner.cloud import OrientedCloud
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(3000, 3))
+    for scale in (1.0, 1e-3, 1e3):
+        normals = rng.normal(size=(3000, 3)) * scale
+        want = normals / np.linalg.norm(normals, axis=1)[:, None]
+        np.testing.assert_array_equal(OrientedCloud(points, normals).normals, want)
+    normals[[3, 9]] = 0.0
+    with pytest.raises(OpgraspError, match="^2 normals have zero length"):
+        OrientedCloud(points, normals)
+    points[7, 1] = np.nan
+    with pytest.raises(OpgraspError, match="1 rows with NaN"):
+        OrientedCloud(points, normals)
+
+
+def test_builtin_meshes_are_built_once_but_handed_out_as_copies():
+    first = load_builtin("box")
+    first.mesh.apply_translation([1.0, 0.0, 0.0])         # a caller moving its object...
+    second = load_builtin("box")
+    assert second.mesh is not first.mesh
+    np.testing.assert_allclose(second.mesh.bounds, [[-0.04, -0.06, 0.0], [0.04, 0.06, 0.16]])   # ...moves no other
+    assert second.mass == pytest.approx(0.29)

@@ -96,3 +96,15 @@ def test_warp_engine_gives_the_rollout_outcomes():
     assert [r["outcome"] for r in warp] == [r["outcome"] for r in fast] == ["lifted", "missed", "collision",
                                                                           "collision"]
     assert warp[0]["lift_m"] == pytest.approx(fast[0]["lift_m"], abs=1e-3)     # float32 vs float64
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 33, 40, 160, 161])
+def test_rollout_batches_cover_every_trial_with_a_short_first_and_last(n):
+    from opgrasp.sim.rollout import _batches
+    bounds = _batches(n, 32)
+    assert bounds[0][0] == 0 and bounds[-1][1] == n
+    assert all(hi == lo for (_, hi), (lo, _) in zip(bounds, bounds[1:]))      # contiguous, in order
+    sizes = [hi - lo for lo, hi in bounds]
+    assert min(sizes) >= 1 and max(sizes) <= 32 and sizes[0] == min(n, 8)
+    if len(sizes) > 2:
+        assert sizes[-1] <= 8
