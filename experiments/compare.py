@@ -34,13 +34,17 @@ def compare_objects(objects: str = "everyday", *, quick: bool = False) -> list[t
 def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample: int | None = None,
                 quick: bool = False, workers: int = 1, seed: int = 0, support: bool = True, use_ray=None,
                 progress=None, gripper: str = "plate", validate: int | None = None,
-                validate_trials: int = 8, preset: str = "everyday") -> dict:
+                validate_trials: int = 8, validate_max: int | None = None, validate_nominal: str = "gate",
+                eval_perturbations: int | None = None, eval_seed: int | None = None,
+                preset: str = "everyday") -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
     plus a seeded sample of QUICK_SAMPLE of the rest); else the best `top` plus `sample` of the rest.
     support : both planners know the table at z = 0 (False: neither does).
-    preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has none.
+    preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has
+        none but its pre-grasp opening rule (everyday: width + 20 mm where it clears; paper: open).
+    validate_max, validate_nominal, eval_perturbations, eval_seed : as `run_batch`, for both planners.
     """
     refs = objects if isinstance(objects, list) else compare_objects(str(objects), quick=quick)
     if quick and sample is None:
@@ -49,7 +53,9 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     summaries = {p: run_batch(refs, out_dir / p, planner=p, protocol="table", top=None if sample is None else top,
                               sample=sample, workers=workers, seed=seed, support=support, use_ray=use_ray,
                               progress=progress, gripper=gripper, validate=validate,
-                              validate_trials=validate_trials, preset=preset)
+                              validate_trials=validate_trials, validate_max=validate_max,
+                              validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
+                              eval_seed=eval_seed, preset=preset)
                  for p in PLANNERS}
     result = join(summaries)
     write_compare(out_dir, result)
@@ -86,6 +92,8 @@ def join(summaries: dict) -> dict:
         "all_grasps_goal_points": GOAL_POINTS,
         "all_grasps_met": gap_mean is not None and gap_pooled is not None
         and 100 * min(gap_mean, gap_pooled) >= GOAL_POINTS,
+        "top1_points": None if _delta(po["top1"], bo["top1"]) is None else round(100 * _delta(po["top1"], bo["top1"]), 1),
+        "top10_points": None if _delta(po["top10"], bo["top10"]) is None else round(100 * _delta(po["top10"], bo["top10"]), 1),
         "paper_top1": po["top1"], "top1_goal": GOAL_TOP1,
         "top1_met": po["top1"] is not None and po["top1"] >= GOAL_TOP1,
     }
@@ -126,7 +134,8 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
              f"seed {s['seed']}; {'both planners know' if s['support'] else 'neither planner knows'} the table "
              f"(z = 0). Simulated per object and planner: {sampled}.",
              "The baseline samples 500 anchor points, pairs inside a friction cone (mu 0.5), 8 approaches per pair, "
-             "GPD-style open-hand clearance (`planner/antipodal.py`); the paper planner is `planner/pipeline.py`.", "",
+             "GPD-style open-hand clearance (`planner/antipodal.py`); the paper planner is `planner/pipeline.py`. "
+             + _opening_line(result.get("planner_configs", {})), "",
              "## Overall", "",
              "| planner | objects with grasps | candidates | simulated | top-1 | top-10 | all grasps (mean over objects) "
              "| all grasps (pooled) | planning s (total) |",
@@ -146,7 +155,9 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
         "## Goals", "",
         f"- Accepted grasps succeed >= {g['all_grasps_goal_points']:.0f} points more often than the baseline's: "
         f"measured {g['all_grasps_points_mean']} points (mean over objects), {g['all_grasps_points_pooled']} points "
-        f"(pooled): **{'met' if g['all_grasps_met'] else 'not met'}**.",
+        f"(pooled): **{'met' if g['all_grasps_met'] else 'not met'}**."
+        + (f" On the ranked head: top-1 {g['top1_points']:+.1f} points, top-10 {g['top10_points']:+.1f} points."
+           if g.get("top1_points") is not None and g.get("top10_points") is not None else ""),
         f"- Paper planner top-1 >= {100 * g['top1_goal']:.0f} %: measured {_pct(g['paper_top1'])}: "
         f"**{'met' if g['top1_met'] else 'not met'}**.", "",
         "## Where the baseline wins", "",
@@ -172,6 +183,17 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
     if figure:
         lines += ["", f"![per-object success]({figure})"]
     return "\n".join(lines) + "\n"
+
+
+def _opening_line(configs: dict) -> str:
+    """How each planner's hand comes in: the pre-grasp margin of its config (issue 9)."""
+    def one(c):
+        m = (c or {}).get("pregrasp_margin")
+        return "fully open" if m is None else f"at width + {1000 * m:g} mm where that opening clears, else fully open"
+    if not configs:
+        return ""
+    return ("Pre-grasp opening: paper planner " + one(configs.get("paper")) + "; baseline "
+            + one(configs.get("antipodal")) + ".")
 
 
 def compare_figure(result: dict, path) -> None:

@@ -192,14 +192,18 @@ def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
 
 def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday"):
     """The PlannerConfig (paper; `preset` everyday: PlannerConfig(), paper: PlannerConfig.paper()) or
-    AntipodalConfig (baseline) of a batch; the table is the plane z = 0."""
+    AntipodalConfig (baseline, with the preset's pre-grasp margin) of a batch; the table is z = 0."""
     from opgrasp.planner.antipodal import AntipodalConfig
     from opgrasp.planner.config import PlannerConfig
     if planner == "paper":
         base = PlannerConfig.paper() if preset == "paper" else PlannerConfig()
         return dataclasses.replace(base, seed=seed,
                                    support_plane=(0.0, 0.0, 1.0, 0.0) if support else None)
-    return AntipodalConfig(table_z=0.0 if support else None)
+    # The baseline approaches at the pre-grasp opening under the same rule as the paper planner's
+    # preset (everyday: width + 20 mm where that clears; paper: fully open), so both meet the
+    # simulator with the same opening protocol (issue 9).
+    margin = (PlannerConfig.paper() if preset == "paper" else PlannerConfig()).pregrasp_margin
+    return AntipodalConfig(table_z=0.0 if support else None, pregrasp_margin=margin)
 
 
 # ------------------------------------------------------------------------- one object
@@ -226,6 +230,8 @@ def compute_object(name: str, obj, settings: dict) -> dict:
                                  or SamplingConfig().points_count})
     config = planner_config(settings["planner"], seed=seed, support=settings["support"],
                             preset=settings.get("preset", "everyday"))
+    if settings["planner"] == "antipodal":   # its preset is not stored; its pre-grasp margin is
+        config = dataclasses.replace(config, pregrasp_margin=settings["planner_config"].get("pregrasp_margin"))
     error = None
     stats: dict = {"points": sampling.points_count}
     plan_seconds = 0.0     # the planner from the oriented cloud to ranked grasps (sampling excluded)

@@ -595,7 +595,10 @@ def cmd_compare(args) -> int:
         result = run_compare(refs, args.output, top=args.top, sample=args.sample if args.sample is not None else
                              (QUICK_SAMPLE if args.quick else None), workers=args.workers, seed=args.seed,
                              support=args.support, use_ray=args.ray, progress=bar, gripper=args.gripper,
-                             validate=args.validate, validate_trials=args.validate_trials, preset=args.preset)
+                             validate=args.validate, validate_trials=args.validate_trials,
+                             validate_max=args.validate_max, validate_nominal=args.validate_nominal,
+                             eval_perturbations=args.eval_perturbations, eval_seed=args.eval_seed,
+                             preset=args.preset)
     finally:
         bar.close()
     print(compare_markdown(result, figure=None).split("## Per object")[0].rstrip())
@@ -727,6 +730,10 @@ def _flags_batch(p):
     p.add_argument("--seed", type=int, default=0, help="random seed for sampling, planning and grasp samples")
     _add_gripper(p)
     validation_flags(p, default=20)
+    _eval_flags(p)
+
+
+def _eval_flags(p):
     p.add_argument("--eval-perturbations", type=_positive_int, metavar="M", default=None,
                    help="also run the simulated top 10 under M fresh perturbations (out-of-sample; default off)")
     p.add_argument("--eval-seed", type=int, metavar="S", default=None,
@@ -750,7 +757,8 @@ def _flags_compare(p):
     p.add_argument("--preset", choices=("everyday", "paper"), default="everyday",
                    help="the paper planner's settings: everyday (default) or paper (the paper's pipeline exactly)")
     _add_gripper(p)
-    validation_flags(p, default=20, adaptive=False)   # compare passes K and N on
+    validation_flags(p, default=20)   # both planners, as batch
+    _eval_flags(p)
 
 
 def _flags_view_plan(p):

@@ -43,7 +43,7 @@ from opgrasp.errors import OpgraspError
 from opgrasp.planner.cloud import OrientedCloud, as_generator
 from opgrasp.planner.grasps import GraspSet
 from opgrasp.planner.gripper import Gripper
-from opgrasp.planner.hand import REASONS, Reason, hand_boxes
+from opgrasp.planner.hand import REASONS, Reason, hand_boxes, pregrasp_opening
 
 _CHUNK = 2 ** 21  # elements of an (anchors x points) or (poses x points) block: bounds memory
 
@@ -64,6 +64,11 @@ class AntipodalConfig:
     max_grasps: int | None = None   # keep at most this many, best first (None: all)
     depth_steps: int = 4            # hand positions tried along -approach, from centred to pair-at-fingertip
     keep_rejected: bool = False     # also return clearance-rejected poses, accepted=False with a reason
+    # Pre-grasp opening (issue 9), the paper planner's rule for a fair comparison: an accepted pose
+    # approaches with its plates at width + this margin (at most the full opening) where the plates
+    # at that opening clear the cloud as the open ones did (GPD's finger test), else fully open.
+    # None: always fully open (classic GPD).
+    pregrasp_margin: float | None = None
 
     def __post_init__(self):
         for name in ("num_samples", "num_approaches", "depth_steps"):
@@ -74,6 +79,8 @@ class AntipodalConfig:
         for name in ("min_width", "contact_tolerance", "contact_cell"):
             if not getattr(self, name) >= 0 or (name == "contact_cell" and self.contact_cell == 0):
                 raise OpgraspError(f"antipodal {name} must be >= 0 (contact_cell > 0), got {getattr(self, name)}")
+        if self.pregrasp_margin is not None and not self.pregrasp_margin >= 0:
+            raise OpgraspError(f"pre-grasp margin must be >= 0 m (or None: fully open), got {self.pregrasp_margin}")
         if self.max_grasps is not None and self.max_grasps < 0:
             raise OpgraspError(f"max_grasps must be >= 0 or None, got {self.max_grasps}")
 
@@ -203,6 +210,30 @@ def _clear_depths(cloud: OrientedCloud, centres, x, u, v, theta, widths, gripper
     return choice, first_reason, areas, shifts
 
 
+def pregrasp_openings(cloud: OrientedCloud, poses: np.ndarray, widths: np.ndarray, gripper: Gripper,
+                      margin: float | None) -> np.ndarray:
+    """(k,) m, each pose's plate separation on the way in: width + `margin` (at most the full
+    opening) where both plates at that opening hold no cloud point (the finger box of
+    `_clear_depths` at the narrower opening), else inf (fully open, as the pose was accepted).
+    margin None: all inf."""
+    out = np.full(len(poses), np.inf)
+    if margin is None or not len(poses):
+        return out
+    opening = pregrasp_opening(widths, gripper, margin)
+    hand = hand_boxes(gripper)
+    t, hy, hz = gripper.finger_thickness, hand.plate_pos.hi[1], hand.plate_pos.hi[2]
+    narrower = np.flatnonzero(opening < gripper.max_opening)
+    rows = max(1, _CHUNK // max(len(cloud.points), 1))
+    for start in range(0, len(narrower), rows):           # blocks of poses, all points at once
+        k = narrower[start:start + rows]
+        q = np.einsum("rji,rnj->rni", poses[k, :3, :3], cloud.points[None] - poses[k, None, :3, 3])
+        ax, half = np.abs(q[..., 0]), opening[k, None] / 2
+        hit = (ax >= half) & (ax <= half + t) & (np.abs(q[..., 1]) <= hy) & (np.abs(q[..., 2]) <= hz)
+        clear = ~hit.any(axis=1)
+        out[k[clear]] = opening[k[clear]]
+    return out
+
+
 def sample_antipodal(cloud: OrientedCloud, gripper: Gripper = Gripper(), *,
                      config: AntipodalConfig = AntipodalConfig(), seed=0) -> AntipodalGrasps:
     """Antipodal grasps on an oriented cloud with the pairs they came from; best first.
@@ -239,9 +270,12 @@ def sample_antipodal(cloud: OrientedCloud, gripper: Gripper = Gripper(), *,
     reasons = np.array(REASONS, dtype=object)[reasons]
     keep = np.ones(len(poses), bool) if config.keep_rejected else accepted
     k = int(keep.sum())
+    openings = np.full(len(poses), np.inf)
+    openings[accepted] = pregrasp_openings(cloud, poses[accepted], np.repeat(widths, n_app)[accepted], gripper,
+                                           config.pregrasp_margin)
     grasps = GraspSet(poses[keep], np.repeat(widths, n_app)[keep], areas[keep],
                       np.repeat(quality, n_app)[keep], np.full(k, "other", dtype=object),
-                      accepted[keep], reasons[keep])
+                      accepted[keep], reasons[keep], openings[keep])
     # Best first: accepted before rejected, then antipodality, then the smaller pad's area.
     order = np.lexsort((-grasps.contact_area, -grasps.scores, ~grasps.accepted), axis=0)
     if config.max_grasps is not None:
