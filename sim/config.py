@@ -41,7 +41,14 @@ class PhysicsConfig:
                                         # tile centres; torsion / analytic on a face covering 100, 75, 50 % of the
                                         # pad: (2, 2) 0.96, 1.16, 0.68; (2, 4) 1.12, 1.04, 0.96 but +19 % trial time
                                         # on the box, +90 % on a 744-vertex hull; (0, 0): box only, 1.9x
-    pad_point_protrusion: float = 0.0005  # m, sphere tips proud of the pad face (penetration at 5 N: 0.07 mm)
+    # m, sphere tips proud of the pad face. Just above a point's working penetration (0.07 mm at
+    # 5 N, 0.19 mm with the whole 20 N on one point) so that on a flat face square to the pad the
+    # points alone carry the load (issue 10), but no more: where a rigid plate meets the object
+    # along a line (a curved face, or a flat one tilted by the pose's 1-2 deg of normal noise)
+    # the plate's own face must still touch. At 0.5 mm the points held it off and left one point
+    # per pad, a pinch that pivots (measured, experiments/results/paper/README.md: a 2 deg tilt held
+    # 0.24 of the flat-patch torque, 0.44 at 0.25 mm; square pads 0.96 at both).
+    pad_point_protrusion: float = 0.00025
     # -- gripper drive
     grip_force: float | None = None     # N per pad; None: the gripper asset's max_grip_force (20 N)
     pad_kp: float = 2000.0              # N/m; force saturates at grip_force once 1 cm past contact

@@ -19,7 +19,7 @@ each pad, so each pad squeezes with exactly `grip_force` once closed (MuJoCo tun
 the pads part-closed at the grasp's pre-grasp opening (`set_pregrasp`, issue 9), as a real
 gripper is commanded to a width before it moves in.
 
-Each pad is a box that touches through four small spheres standing 0.5 mm proud of its face at
+Each pad is a box that touches through four small spheres standing 0.25 mm proud of its face at
 its quarter-centres (`PhysicsConfig.pad_points`; why: `_PAD_POINTS_WHY` below, tests/test_slip.py).
 
 Object: a free body. Builtin parts become MuJoCo primitives (box, cylinder, sphere; a dome is a
@@ -277,8 +277,9 @@ def _add_object(spec: mujoco.MjSpec, obj, physics: PhysicsConfig):
 # box pad resists mu F x the half-diagonal, 1.9x a flat patch's mu F r_bar (Goyal et al. 1991).
 # Four points at the quarter-centres of the pad all sit at 0.94 r_bar of a 1 x 2 rectangle (0.92
 # for a square), so however the solver shares the load the torque stays near mu F r_bar, and a
-# sphere meets a mesh at exactly one point whatever the decomposition. The pad box, 0.5 mm behind
-# their tips, still takes edges, curved faces and small features that miss the points.
+# sphere meets a mesh at exactly one point whatever the decomposition. The pad box, 0.25 mm behind
+# their tips (`pad_point_protrusion`), still takes edges, curved faces, tilted faces and small
+# features that miss the points.
 def _tile_centres(half: float, n: int) -> np.ndarray:
     """Centres of n equal tiles along [-half, half]."""
     return (2.0 * np.arange(n) + 1.0 - n) * half / n

@@ -80,7 +80,7 @@ def test_pads_touch_through_four_points_proud_of_the_face():
     assert len(points) == 4 and (scene.geom_role[points] == ROLE_PAD_POS).all()
     face = m.geom_pos[pad, 0] - m.geom_size[pad, 0]                  # the +x pad faces -x
     tips = m.geom_pos[points, 0] - m.geom_size[points, 0]
-    assert tips == pytest.approx(face - 0.0005)
+    assert tips == pytest.approx(face - PhysicsConfig().pad_point_protrusion)
     quarter = [0.25 * GRIPPER.finger_width, 0.25 * GRIPPER.finger_length]
     assert np.abs(m.geom_pos[points, 1:]) == pytest.approx(np.tile(quarter, (4, 1)))
 
