@@ -24,7 +24,10 @@ FLOORS = {
     ("paper", "top10"): 0.90,      # 80 trials, needs 72: mean - 3 sd
     ("everyday", "top10"): 0.95,   # 60 trials, needs 57
     ("everyday", "top1"): 5 / 6,   # 6 trials: at most one top choice may drop
-    ("tail", "tail"): 0.50,        # 128 trials, needs 64: mean - 2 sd, 3 below the lowest seed
+    # 128 trials, needs 77. With the pads' points 0.25 mm proud (branch paperfloat) the clean tail
+    # rose: seeds 0-4 gave 89, 84, 83, 82, 92 (mean 0.672, sd 0.034; 0.5 mm: 80, 74, 77, 67, 75), so
+    # the old floor 0.50 let area_threshold_ignored (64/128 on seed 0) pass. mean - 2 sd = 0.605.
+    ("tail", "tail"): 0.60,
     # hammer + toothpaste, validated top-1: 2/2 on seed 0 (seeds 0-4: 2, 1, 1, 2, 0), unvalidated
     # 0/2 on every seed. The floor is set for seed 0: a planner change that redraws the noise can
     # trip it (seed 4 would), which is the price of a check that sees validation turned off.
