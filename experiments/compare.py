@@ -84,8 +84,12 @@ def join(summaries: dict) -> dict:
                 wins.append({"name": rp["name"], "metric": m, "paper": a, "antipodal": b})
         rows.append(row)
     po, bo = paper["overall"], base["overall"]
-    gap_mean = _delta(po["success_all"], bo["success_all"])
-    gap_pooled = _delta(po["success_all_pooled"], bo["success_all_pooled"])
+    # all grasps is known only where every grasp (or a sample of the rest) was simulated; with the
+    # best K alone the batch's mean would cover only the objects with <= K grasps
+    partial = any(r["candidates"] > 0 and r["success_all"] is None
+                  for s in (paper, base) for r in s["objects"])
+    gap_mean = None if partial else _delta(po["success_all"], bo["success_all"])
+    gap_pooled = None if partial else _delta(po["success_all_pooled"], bo["success_all_pooled"])
     goals = {
         "all_grasps_points_mean": None if gap_mean is None else round(100 * gap_mean, 1),
         "all_grasps_points_pooled": None if gap_pooled is None else round(100 * gap_pooled, 1),
@@ -140,11 +144,12 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
              "| planner | objects with grasps | candidates | simulated | top-1 | top-10 | all grasps (mean over objects) "
              "| all grasps (pooled) | planning s (total) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    known = g["all_grasps_points_mean"] is not None    # else only some objects' grasps were all simulated
     for p in PLANNERS:
         r = o[p]
         lines.append(f"| {p} | {r['objects_with_grasps']}/{r['objects']} | {r['candidates']} | {r['simulated']} | "
-                     f"{_pct(r['top1'])} | {_pct(r['top10'])} | {_pct(r['success_all'])} | "
-                     f"{_pct(r['success_all_pooled'])} | {r['plan_seconds']:.1f} |")
+                     f"{_pct(r['top1'])} | {_pct(r['top10'])} | {_pct(r['success_all'] if known else None)} | "
+                     f"{_pct(r['success_all_pooled'] if known else None)} | {r['plan_seconds']:.1f} |")
     outs = sorted(set(result["outcomes"]["paper"]) | set(result["outcomes"]["antipodal"]))
     lines += ["", "Outcomes of all simulated trials: " + "; ".join(
         f"{p}: " + ", ".join(f"{k} {result['outcomes'][p].get(k, 0)}" for k in outs) for p in PLANNERS), "",
@@ -153,9 +158,12 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
         "accepted grasps that lift" + (" (estimated per object from the best ones and the sample)" if s["top"] else "")
         + ", as a mean over objects with grasps and pooled over every grasp of every object.", "",
         "## Goals", "",
-        f"- Accepted grasps succeed >= {g['all_grasps_goal_points']:.0f} points more often than the baseline's: "
-        f"measured {g['all_grasps_points_mean']} points (mean over objects), {g['all_grasps_points_pooled']} points "
-        f"(pooled): **{'met' if g['all_grasps_met'] else 'not met'}**."
+        (f"- Accepted grasps succeed >= {g['all_grasps_goal_points']:.0f} points more often than the baseline's: "
+         f"measured {g['all_grasps_points_mean']} points (mean over objects), {g['all_grasps_points_pooled']} points "
+         f"(pooled): **{'met' if g['all_grasps_met'] else 'not met'}**."
+         if g["all_grasps_points_mean"] is not None else
+         f"- Accepted grasps succeed >= {g['all_grasps_goal_points']:.0f} points more often than the baseline's: "
+         "**not measured** here (only the best grasps were simulated; run without --sample, or with one).")
         + (f" On the ranked head: top-1 {g['top1_points']:+.1f} points, top-10 {g['top10_points']:+.1f} points."
            if g.get("top1_points") is not None and g.get("top10_points") is not None else ""),
         f"- Paper planner top-1 >= {100 * g['top1_goal']:.0f} %: measured {_pct(g['paper_top1'])}: "

@@ -17,3 +17,25 @@ def test_compare_passes_validation_and_heldout_flags_to_both_planners(tmp_path, 
     base = json.loads((out / "antipodal" / "summary.json").read_text())["settings"]["planner_config"]
     assert base["pregrasp_margin"] == 0.02        # the everyday preset's opening rule for the baseline too
     assert "Pre-grasp opening: paper planner at width + 20 mm" in (out / "compare.md").read_text()
+
+
+def _row(name, n, top1, top10, all_):
+    return {"name": name, "source": name, "candidates": n, "simulated": min(n, 10), "top1": top1, "top10": top10,
+            "top10_n": min(n, 10), "success_simulated": top10, "success_all": all_, "outcomes": {},
+            "plan_seconds": 0.1, "sim_seconds": 0.1}
+
+
+def test_all_grasps_goal_is_not_claimed_when_only_the_best_grasps_were_simulated():
+    from opgrasp.batch import batch_settings, summarize_batch
+    from opgrasp.experiments.compare import compare_markdown, join
+
+    def summary(planner, rows):
+        return summarize_batch(rows, batch_settings(planner=planner, top=10, sample=0))
+    # a: 50 grasps, only the best 10 simulated (all grasps unknown); b: 5 grasps, all simulated
+    paper = summary("paper", [_row("a", 50, True, 1.0, None), _row("b", 5, True, 1.0, 1.0)])
+    base = summary("antipodal", [_row("a", 80, True, 0.8, None), _row("b", 5, False, 0.2, 0.2)])
+    result = join({"paper": paper, "antipodal": base})
+    g = result["goals"]
+    assert g["all_grasps_points_mean"] is None and not g["all_grasps_met"]   # the batch mean covers b alone: +80
+    assert g["top1_points"] == 50.0 and g["top10_points"] == 50.0
+    assert "**not measured** here" in compare_markdown(result, figure=None)
