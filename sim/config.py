@@ -47,7 +47,10 @@ class PhysicsConfig:
     # along a line (a curved face, or a flat one tilted by the pose's 1-2 deg of normal noise)
     # the plate's own face must still touch. At 0.5 mm the points held it off and left one point
     # per pad, a pinch that pivots (measured, experiments/results/paper/README.md: a 2 deg tilt held
-    # 0.24 of the flat-patch torque, 0.44 at 0.25 mm; square pads 0.96 at both).
+    # 0.24 of the flat-patch torque, 0.44 at 0.25 mm; square pads 0.96 at both on a 134 g box).
+    # Penetration grows as the object gets lighter: on a 13 g box the face touches too and square
+    # pads read 1.12 (0.92 at 0.5 mm); the Franka's 70 N and the 2F-85's 235 N press the points
+    # 0.5-0.8 mm in, past either value, so their faces touched before as well.
     pad_point_protrusion: float = 0.00025
     # -- gripper drive
     grip_force: float | None = None     # N per pad; None: the gripper asset's max_grip_force (20 N)
