@@ -43,27 +43,43 @@ def best_plans(configs: dict, repeat: int = 3, names=None) -> list:
     return rows
 
 
-def bench(repeat: int = 3, names=None) -> dict:
-    configs = {"default": dataclasses.replace(PlannerConfig(), support_plane=TABLE),
-               "paper": PlannerConfig.paper(support_plane=TABLE)}
-    rows = [{"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"]}
+def compare_configs(configs: dict, fmt: str, repeat: int = 3, names=None, extra_stats=()) -> dict:
+    """The benchmark file for `configs` ({key: PlannerConfig}) over the everyday set: per object the
+    fastest plan's seconds, candidates and `extra_stats`, and the totals per config."""
+    rows = [{"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"],
+                                  **{s: r.stats.get(s, 0) for s in extra_stats}}
                               for k, r in best.items()}}
             for name, best in best_plans(configs, repeat, names)]
     total = {k: round(sum(row[k]["seconds"]["total"] for row in rows), 4) for k in configs}
-    return {"format": "opgrasp.bench_everyday/1", "repeat": repeat, "total_seconds": total,
+    search = {k: round(sum(row[k]["seconds"]["search"] for row in rows), 4) for k in configs}
+    covered = {k: sum(row[k]["candidates"] > 0 for row in rows) for k in configs}
+    return {"format": fmt, "repeat": repeat, "total_seconds": total, "search_seconds": search,
+            "objects_with_candidates": covered, "load_average": list(os.getloadavg()),
             "objects": rows, "machine": machine_info()}
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("-o", "--output", default="experiments/results/everyday/bench_planner.json")
+def run(doc: str, default_output: str, bench, argv=None) -> int:
+    """The command line shared by the everyday planner benchmarks: run `bench(repeat)`, write JSON."""
+    p = argparse.ArgumentParser(description=doc.splitlines()[0])
+    p.add_argument("-o", "--output", default=default_output)
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args(argv)
     out = bench(args.repeat)
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(out, indent=1))
-    print(json.dumps(out["total_seconds"]))
+    print(json.dumps({k: out[k] for k in ("total_seconds", "search_seconds", "objects_with_candidates",
+                                          "load_average")}))
     return 0
+
+
+def bench(repeat: int = 3, names=None) -> dict:
+    configs = {"default": dataclasses.replace(PlannerConfig(), support_plane=TABLE),
+               "paper": PlannerConfig.paper(support_plane=TABLE)}
+    return compare_configs(configs, "opgrasp.bench_everyday/1", repeat, names)
+
+
+def main(argv=None) -> int:
+    return run(__doc__, "experiments/results/everyday/bench_planner.json", bench, argv)
 
 
 if __name__ == "__main__":

@@ -13,13 +13,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse
 import dataclasses
-import json
-from pathlib import Path
 
-from opgrasp.experiments.bench_everyday import TABLE, best_plans
-from opgrasp.machine import machine_info
+from opgrasp.experiments.bench_everyday import TABLE, compare_configs, run
 from opgrasp.planner.config import PREGRASP_ORDERS, PlannerConfig
 
 
@@ -31,30 +27,11 @@ def configs() -> dict:
 
 
 def bench(repeat: int = 3, names=None) -> dict:
-    cfgs = configs()
-    rows = [{"name": name, **{k: {"seconds": r.stats["seconds"], "candidates": r.stats["candidates"],
-                                  "candidates_pregrasp": r.stats.get("candidates_pregrasp", 0)}
-                              for k, r in best.items()}}
-            for name, best in best_plans(cfgs, repeat, names)]
-    total = {k: round(sum(row[k]["seconds"]["total"] for row in rows), 4) for k in cfgs}
-    search = {k: round(sum(row[k]["seconds"]["search"] for row in rows), 4) for k in cfgs}
-    covered = {k: sum(row[k]["candidates"] > 0 for row in rows) for k in cfgs}
-    return {"format": "opgrasp.bench_pregrasp/1", "repeat": repeat, "total_seconds": total,
-            "search_seconds": search, "objects_with_candidates": covered,
-            "load_average": list(os.getloadavg()), "objects": rows, "machine": machine_info()}
+    return compare_configs(configs(), "opgrasp.bench_pregrasp/1", repeat, names, ("candidates_pregrasp",))
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("-o", "--output", default="experiments/results/everyday/bench_pregrasp.json")
-    p.add_argument("--repeat", type=int, default=3)
-    args = p.parse_args(argv)
-    out = bench(args.repeat)
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.output).write_text(json.dumps(out, indent=1))
-    print(json.dumps({k: out[k] for k in ("total_seconds", "search_seconds", "objects_with_candidates",
-                                          "load_average")}))
-    return 0
+    return run(__doc__, "experiments/results/everyday/bench_pregrasp.json", bench, argv)
 
 
 if __name__ == "__main__":
