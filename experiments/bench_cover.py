@@ -8,13 +8,9 @@ configs interleaved so that machine load hits them alike; numpy/BLAS threads pin
 """
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import dataclasses
 
+# first: bench_everyday pins numpy/BLAS to one thread before anything imports numpy's planner users
 from opgrasp.experiments.bench_everyday import TABLE, compare_configs, run
 from opgrasp.planner.config import PlannerConfig
 
