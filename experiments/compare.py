@@ -36,7 +36,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
                 progress=None, gripper: str = "plate", validate: int | None = None,
                 validate_trials: int = 8, validate_max: int | None = None, validate_nominal: str = "gate",
                 eval_perturbations: int | None = None, eval_seed: int | None = None,
-                preset: str = "everyday") -> dict:
+                eval_noise: str = "full", preset: str = "everyday") -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
@@ -44,7 +44,8 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     support : both planners know the table at z = 0 (False: neither does).
     preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has
         none but its pre-grasp opening rule (everyday: width + 20 mm where it clears; paper: open).
-    validate_max, validate_nominal, eval_perturbations, eval_seed : as `run_batch`, for both planners.
+    validate_max, validate_nominal, eval_perturbations, eval_seed, eval_noise : as `run_batch`, for
+        both planners.
     """
     refs = objects if isinstance(objects, list) else compare_objects(str(objects), quick=quick)
     if quick and sample is None:
@@ -55,7 +56,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
                               progress=progress, gripper=gripper, validate=validate,
                               validate_trials=validate_trials, validate_max=validate_max,
                               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
-                              eval_seed=eval_seed, preset=preset)
+                              eval_seed=eval_seed, eval_noise=eval_noise, preset=preset)
                  for p in PLANNERS}
     result = join(summaries)
     write_compare(out_dir, result)

@@ -16,7 +16,7 @@ Top-1: the share of its M held-out trials the first grasp lifted; top-10: the sh
 min(10, n) grasps x M. Pooled: top-1 over all objects (no grasp: 0) and over those with grasps,
 top-10 over those with grasps.
 
-Run: python -m opgrasp.experiments.heldout_eval FOLDER -o OUT.json [-m 8] [--eval-seed S]
+Run: python -m opgrasp.experiments.heldout_eval FOLDER -o OUT.json [-m 8] [--eval-seed S] [--noise full|pose]
 """
 from __future__ import annotations
 
@@ -35,13 +35,15 @@ from opgrasp.planner.config import config_from_dict, config_to_dict
 ORDERS = ("planner", "gate", "off")
 
 
-def heldout_config(validation: dict, m: int, eval_seed: int | None):
-    """The held-out draws' ValidationConfig (`sim.batch.heldout_config`) for a batch's validation
-    settings; `eval_seed` None: the validation's seed + 1."""
+def heldout_config(validation: dict, m: int, eval_seed: int | None, noise: str = "full"):
+    """The held-out draws' ValidationConfig (`sim.batch.heldout_config`, `noise` full or pose) for a
+    batch's validation settings; `eval_seed` None: the validation's seed + 1."""
     from opgrasp.sim.batch import heldout_config as config
+    from opgrasp.sim.config import PhysicsConfig
     from opgrasp.sim.validate import ValidationConfig
     base = config_from_dict(ValidationConfig, validation)
-    return config(m, int(base.seed) + 1 if eval_seed is None else int(eval_seed), base)
+    return config(m, int(base.seed) + 1 if eval_seed is None else int(eval_seed), base, noise=noise,
+                  friction=PhysicsConfig().friction[0])
 
 
 def order_scores(lifted: np.ndarray, order: np.ndarray, top: int = 10) -> dict:
@@ -63,7 +65,7 @@ def _object(info: dict, name: str, folder: Path):
     return resolve_object(info, base=folder)
 
 
-def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
+def eval_object(folder: Path, name: str, m: int, eval_seed: int | None, noise: str = "full") -> dict:
     """One object of a validated batch folder: its three top-10 orders scored on held-out trials."""
     from opgrasp.planner.grasps import read_grasp_file
     from opgrasp.planner.gripper import gripper_from_dict
@@ -79,7 +81,7 @@ def eval_object(folder: Path, name: str, m: int, eval_seed: int | None) -> dict:
     if settings["validate"]["nominal"] != "gate":
         raise OpgraspError(f"{folder} was validated with nominal '{settings['validate']['nominal']}'; "
                            "this evaluation reads the gate's order from the files (run with the default)")
-    config = heldout_config(settings["validate"], m, eval_seed)
+    config = heldout_config(settings["validate"], m, eval_seed, noise)
     row = {"name": name, "candidates": len(grasps), "error": data.get("error")}
     if len(grasps) == 0 or data.get("error"):
         return row
@@ -123,7 +125,7 @@ def pooled(rows: list[dict]) -> dict:
     return out
 
 
-def run(folder: Path, out: Path, m: int, eval_seed: int | None, only=None) -> dict:
+def run(folder: Path, out: Path, m: int, eval_seed: int | None, only=None, noise: str = "full") -> dict:
     from opgrasp.machine import machine_info
     from opgrasp.planner.grasps import write_json_atomic
     names = [r["name"] for r in json.loads((folder / "summary.json").read_text())["objects"]]
@@ -134,12 +136,12 @@ def run(folder: Path, out: Path, m: int, eval_seed: int | None, only=None) -> di
         if not (folder / f"{name}.grasps.json").exists():
             rows.append({"name": name, "candidates": 0, "error": "no grasp file"})
             continue
-        rows.append(eval_object(folder, name, m, eval_seed))
+        rows.append(eval_object(folder, name, m, eval_seed, noise))
         print(name, rows[-1].get("seconds"), round(os.getloadavg()[0], 2), flush=True)
     first = next((folder / f"{n}.results.json" for n in names if (folder / f"{n}.results.json").exists()), None)
     validation = json.loads(first.read_text())["batch"]["settings"]["validate"] if first else {}
-    config = heldout_config(validation, m, eval_seed) if validation else None
-    result = {"format": "opgrasp.heldout_eval/1", "folder": str(folder), "m": int(m),
+    config = heldout_config(validation, m, eval_seed, noise) if validation else None
+    result = {"format": "opgrasp.heldout_eval/1", "folder": str(folder), "m": int(m), "noise": noise,
               "eval_seed": None if config is None else int(config.seed),
               "validation_seed": validation.get("seed"),
               "heldout_config": None if config is None else
@@ -184,13 +186,17 @@ def main(argv=None) -> None:
     p.add_argument("-m", type=int, default=8, help="held-out perturbations per evaluated grasp")
     p.add_argument("--eval-seed", type=int, help="seed of the held-out draws (default: validation seed + 1)")
     p.add_argument("--only", help="comma-separated object names")
+    p.add_argument("--noise", choices=("full", "pose"), default="full",
+                   help="full: pose, friction and mass as validation draws them; pose: the hand-pose error "
+                        "alone, at the simulator's friction and the object's mass")
     args = p.parse_args(argv)
     if args.table:
         result = json.loads(args.table.read_text())
         return print(table(result) + "\n\n" + object_table(result))
     if args.folder is None or args.out is None:
         p.error("FOLDER and -o OUT are needed (or --table OUT.json)")
-    result = run(args.folder, args.out, args.m, args.eval_seed, args.only.split(",") if args.only else None)
+    result = run(args.folder, args.out, args.m, args.eval_seed, args.only.split(",") if args.only else None,
+                 args.noise)
     print(table(result))
 
 

@@ -124,7 +124,7 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
                    validate_trials: int = 8, validate_max: int | None = None,
                    validate_nominal: str = "gate", eval_perturbations: int | None = None,
-                   eval_seed: int | None = None, preset: str = "everyday") -> dict:
+                   eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday") -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -167,8 +167,9 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         from opgrasp.sim.batch import heldout_config
         from opgrasp.sim.validate import ValidationConfig
         base = config_from_dict(ValidationConfig, out["validate"]) if validate else None
-        hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base)
-        out["heldout"] = {k: v for k, v in config_to_dict(hc).items() if k in HELDOUT_KEYS}
+        hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base,
+                            noise=eval_noise, friction=out["physics"]["friction"][0])
+        out["heldout"] = {**{k: v for k, v in config_to_dict(hc).items() if k in HELDOUT_KEYS}, "noise": eval_noise}
     return out
 
 
@@ -454,7 +455,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
               validate_nominal: str = "gate", eval_perturbations: int | None = None,
-              eval_seed: int | None = None, preset: str = "everyday") -> dict:
+              eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday") -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -477,6 +478,9 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
         differ from the validation's seed): rows gain heldout_top1 / heldout_top10, an out-of-sample
         measure where the evaluation trial is validation's own unperturbed trial. None: off.
+    eval_noise : full (the validation's pose, friction and mass draws: robustness) or pose (the
+        hand-pose error alone, at the simulator's friction and the object's mass: what executing the
+        file on the object gives); `sim.batch.heldout_config`.
     """
     if int(workers) != workers or workers < 1:
         raise OpgraspError(f"--workers must be an integer >= 1, got {workers}")
@@ -486,7 +490,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
                               support=support, scale=scale, gripper=gripper, validate=validate,
                               validate_trials=validate_trials, validate_max=validate_max,
                               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
-                              eval_seed=eval_seed, preset=preset)
+                              eval_seed=eval_seed, eval_noise=eval_noise, preset=preset)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:
@@ -630,7 +634,9 @@ def summary_table(summary: dict) -> str:
             "to ranked grasps; sim s: scene build (convex decomposition, cached on disk) and trials.")
     if s.get("heldout"):
         h = s["heldout"]
-        note += (f"\n\nHeld-out ({h['trials']} fresh perturbations per grasp, seed {h['seed']}, all perturbed): "
+        noise = ("hand-pose error only, at the simulator's friction and the object's mass"
+                 if h.get("noise") == "pose" else "pose, friction and mass as validation draws them")
+        note += (f"\n\nHeld-out ({h['trials']} fresh perturbations per grasp, seed {h['seed']}, {noise}): "
                  f"top-1 {_pct(o.get('heldout_top1'))} (over all objects), top-10 {_pct(o.get('heldout_top10'))} "
                  "(over objects with grasps).")
     return "\n".join(lines) + "\n\n" + note + "\n"

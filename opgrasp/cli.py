@@ -574,7 +574,7 @@ def cmd_batch(args) -> int:
                             progress=bar, gripper=args.gripper, validate=args.validate,
                             validate_trials=args.validate_trials, validate_max=args.validate_max,
                             validate_nominal=args.validate_nominal, eval_perturbations=args.eval_perturbations,
-                            eval_seed=args.eval_seed, preset=args.preset)
+                            eval_seed=args.eval_seed, eval_noise=args.eval_noise, preset=args.preset)
     finally:
         bar.close()
     print(summary_table(summary))
@@ -598,7 +598,7 @@ def cmd_compare(args) -> int:
                              validate=args.validate, validate_trials=args.validate_trials,
                              validate_max=args.validate_max, validate_nominal=args.validate_nominal,
                              eval_perturbations=args.eval_perturbations, eval_seed=args.eval_seed,
-                             preset=args.preset)
+                             eval_noise=args.eval_noise, preset=args.preset)
     finally:
         bar.close()
     print(compare_markdown(result, figure=None).split("## Per object")[0].rstrip())
@@ -738,6 +738,9 @@ def _eval_flags(p):
                    help="also run the simulated top 10 under M fresh perturbations (out-of-sample; default off)")
     p.add_argument("--eval-seed", type=int, metavar="S", default=None,
                    help="seed of those perturbations (default: --seed + 1; must differ from the validation's)")
+    p.add_argument("--eval-noise", choices=("full", "pose"), default="full",
+                   help="what those perturbations vary: full = hand pose, friction and mass as validation "
+                        "(default); pose = the hand-pose error alone, at the object's own mass and friction")
 
 
 def _flags_compare(p):

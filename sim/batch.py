@@ -157,19 +157,31 @@ def simulate(grasps, obj, gripper, physics: PhysicsConfig | None = None, protoco
 
 
 # --------------------------------------------------------------- held-out evaluation (issue 9)
-def heldout_config(m: int, seed: int, base=None):
+EVAL_NOISES = ("full", "pose")
+
+
+def heldout_config(m: int, seed: int, base=None, noise: str = "full", friction: float = 1.0):
     """The ValidationConfig of M held-out perturbations: `base`'s distributions (None: the
     defaults), all M perturbed (nominal off), drawn from `seed`, which must differ from `base`'s
-    seed (the validation's), so no held-out trial repeats a validation trial."""
+    seed (the validation's), so no held-out trial repeats a validation trial.
+    noise "full": pose error, friction and mass as the validation draws them (a robustness score);
+    "pose": the hand-pose error alone, at `friction` (the simulator's) and the object's own mass --
+    executing the grasp file on the real object with the paper's hand-pose error. The pose draws are
+    the same under both (one generator, drawn in the same order), so the two scores are paired."""
     import dataclasses
 
     from .validate import ValidationConfig
     if int(m) != m or m < 1:
         raise OpgraspError(f"--eval-perturbations must be an integer >= 1, got {m}")
+    if noise not in EVAL_NOISES:
+        raise OpgraspError(f"--eval-noise '{noise}' unknown; use one of {', '.join(EVAL_NOISES)}")
     if base is not None and int(seed) == int(base.seed):
         raise OpgraspError(f"--eval-seed {seed} is the validation's seed: the held-out draws would repeat "
                            "the validation's; pass another seed")
-    return dataclasses.replace(base or ValidationConfig(), trials=int(m), seed=int(seed), nominal="off")
+    config = dataclasses.replace(base or ValidationConfig(), trials=int(m), seed=int(seed), nominal="off")
+    if noise == "pose":
+        config = dataclasses.replace(config, friction_range=(float(friction),) * 2, mass_scale_range=(1.0, 1.0))
+    return config
 
 
 def perturbed_outcomes(scene, grasps, config) -> np.ndarray:

@@ -84,3 +84,24 @@ def test_batch_eval_perturbations_records_m_seed_and_matches_the_experiment(tmp_
     assert main(["batch", "builtin:box", "-o", str(tmp_path / "c"), "--eval-perturbations", "3",
                  "--eval-seed", "0"]) == 2                                   # the validation's seed
     assert not (tmp_path / "c" / "summary.json").exists()
+
+
+def test_pose_noise_keeps_the_hand_pose_draws_at_the_objects_own_mass_and_friction():
+    full, pose = heldout_config(VALIDATION, 8, 3), heldout_config(VALIDATION, 8, 3, noise="pose")
+    a, b = draw_perturbations(full), draw_perturbations(pose)
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.rotation, b.rotation)   # paired
+    assert np.all(b.friction == resolve(None, GRIPPER).friction[0]) and np.all(b.mass_scale == 1.0)
+    assert a.friction.min() < 0.9 and not np.allclose(a.mass_scale, 1.0)                     # full varies them
+    with pytest.raises(OpgraspError, match="eval-noise 'mass' unknown"):
+        heldout_config(VALIDATION, 8, 3, noise="mass")
+
+
+def test_batch_eval_noise_pose_is_recorded_and_named_in_the_summary(tmp_path):
+    from opgrasp.cli import main
+    out = tmp_path / "b"
+    assert main(["batch", "builtin:box", "-o", str(out), "--top", "2", "--validate", "2", "--validate-max", "2",
+                 "--eval-perturbations", "2", "--eval-noise", "pose"]) == 0
+    held = json.loads((out / "box.results.json").read_text())["batch"]["settings"]["heldout"]
+    assert held["noise"] == "pose" and held["mass_scale_range"] == [1.0, 1.0]
+    assert held["friction_range"][0] == held["friction_range"][1] == resolve(None, GRIPPER).friction[0]
+    assert "hand-pose error only" in (out / "summary.md").read_text()
