@@ -105,3 +105,15 @@ def test_batch_eval_noise_pose_is_recorded_and_named_in_the_summary(tmp_path):
     assert held["noise"] == "pose" and held["mass_scale_range"] == [1.0, 1.0]
     assert held["friction_range"][0] == held["friction_range"][1] == resolve(None, GRIPPER).friction[0]
     assert "hand-pose error only" in (out / "summary.md").read_text()
+
+
+def test_oracle_order_bounds_the_validated_order(tmp_path):
+    from opgrasp.experiments.heldout_oracle import run as oracle
+    run_batch(["builtin:box", "builtin:cylinder"], tmp_path, top=2, seed=0, validate=3, validate_max=3)
+    res = oracle(tmp_path, tmp_path / "o.json", 2, 5, "pose")
+    assert [r["validated"] for r in res["objects"]] == [3, 3]
+    for r in res["objects"]:
+        rates = np.array(r["heldout"])
+        assert r["validated_order"]["top1"] == rates[0] and r["oracle"]["top1"] == rates.max()
+        assert r["oracle"]["top10"] >= r["validated_order"]["top10"]
+    assert json.loads((tmp_path / "o.json").read_text())["noise"] == "pose"
