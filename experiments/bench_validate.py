@@ -18,8 +18,9 @@ core's work (`cpu_fraction_of_limit`, `cpu_seconds_per_object`).
 `os.getloadavg()` is recorded with every number: the machine is shared, numbers are under load.
 
 Run: python -m opgrasp.experiments.bench_validate [--objects box,cylinder,MESH.stl] [-k 20] [-n 8] [-o PATH]
-     [--baseline REV [--baseline-only]]   (HEAD's rollout engines against revision REV's, each in a
-     fresh interpreter, rounds alternating; outcomes compared trial by trial: `against_baseline`)
+     [--baseline REV [--baseline-only] [--baseline-python PY]]   (HEAD's rollout engines against
+     revision REV's, each in a fresh interpreter, rounds alternating; outcomes compared trial by
+     trial: `against_baseline`; PY runs the baseline side, e.g. another MuJoCo release's venv)
      [--warp | --warp-only] [--warp-worlds 160,1024,8192] [--warp-device cuda:0]   (the [gpu] extra)
      python -m opgrasp.experiments.bench_validate --adaptive assets/objects/everyday   (the adaptive rule's
      cost against the fixed 20 x 8 per object: bench_validate_adaptive.json)
@@ -170,26 +171,29 @@ def worker(args: dict) -> dict:
     current tree or a baseline revision, experiments/legacy.py) on one object's trials."""
     obj, gripper, poses, mu, mass = _trials(args["ref"], args["k"], args["n"])
     _engine("rollout_1", obj, gripper, poses[:4], mu[:4], mass[:4])      # warm caches (coacd, imports)
-    out = {"opgrasp_file": __import__("opgrasp").__file__}
+    out = {"opgrasp_file": __import__("opgrasp").__file__, "mujoco": __import__("mujoco").__version__}
     for name in args["engines"]:
         outcomes, out[name] = _engine(name, obj, gripper, poses, mu, mass)
         out[name]["outcomes"] = outcomes
     return out
 
 
-def against_baseline(ref: str, k: int, n: int, rounds: int, baseline: str) -> dict:
+def against_baseline(ref: str, k: int, n: int, rounds: int, baseline: str, baseline_python: str | None = None) -> dict:
     """The rollout engines of the committed HEAD and of revision `baseline`, each in a fresh
     interpreter (experiments/legacy.py), rounds alternating which side goes first so both see the
-    same load; medians over rounds, and whether every trial's outcome is the same on both sides."""
+    same load; medians over rounds, and whether every trial's outcome is the same on both sides.
+    `baseline_python`: the baseline side's interpreter (e.g. a venv with another MuJoCo release)."""
     from opgrasp.experiments.legacy import current_package, git_revision, legacy_package, run_worker
     sides = {"current": current_package(), "baseline": legacy_package(baseline)}
+    python = {"current": None, "baseline": baseline_python}
     args = {"ref": ref, "k": k, "n": n, "engines": ["rollout_1", "rollout_2"]}
     runs = {side: [] for side in sides}
     for r in range(rounds):
         for side in (("current", "baseline") if r % 2 == 0 else ("baseline", "current")):
-            runs[side].append(run_worker(Path(__file__), args, sides[side]))
+            runs[side].append(run_worker(Path(__file__), args, sides[side], python=python[side]))
     med = (lambda side, engine, key: float(np.median([row[engine][key] for row in runs[side]])))
     out = {"revisions": {"current": git_revision("HEAD"), "baseline": git_revision(baseline)},
+           "mujoco": {side: rows[0].get("mujoco") for side, rows in runs.items()},
            "opgrasp_files": {side: rows[0]["opgrasp_file"] for side, rows in runs.items()}}
     for side in sides:
         out[side] = {engine: {"median_seconds": med(side, engine, "seconds"),
@@ -324,6 +328,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--baseline", default="", help="git revision whose rollout engine to time against the "
                     "committed HEAD's, each in a fresh interpreter, rounds alternating (written under 'against_baseline')")
     ap.add_argument("--baseline-only", action="store_true", help="only the comparison with --baseline")
+    ap.add_argument("--baseline-python", default=None, help="the baseline side's interpreter (e.g. a venv "
+                    "with mujoco==4.0.1, to time MuJoCo releases on the same trials; --baseline HEAD)")
     ap.add_argument("-o", "--out", default="experiments/results/bench_validate.json")
     argv = __import__("sys").argv[1:] if argv is None else argv
     if argv[:1] == ["--worker"]:
@@ -345,7 +351,7 @@ def main(argv=None) -> dict:
     for ref in args.objects.split(","):
         if args.baseline:
             out.setdefault("against_baseline", {})[ref] = row = against_baseline(ref, args.k, args.n, args.rounds,
-                                                                                args.baseline)
+                                                                                args.baseline, args.baseline_python)
             print(ref, "against", args.baseline, json.dumps({k: v for k, v in row.items() if k not in ("current", "baseline")}),
                   {side: {e: {k: round(row[side][e][f"median_{k}"], 3) for k in
                               ("seconds", "cpu_seconds", "main_thread_cpu_seconds", "minor_page_faults")}

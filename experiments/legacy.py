@@ -56,12 +56,14 @@ def git_revision(rev: str = "HEAD") -> str:
                           capture_output=True, text=True).stdout.strip()
 
 
-def run_worker(script: Path, args: dict, package: Path, env: dict | None = None, timeout: float = 3600) -> dict:
-    """Run `python script --worker JSON` with `package` first on the path; its last stdout line is JSON."""
+def run_worker(script: Path, args: dict, package: Path, env: dict | None = None, timeout: float = 3600,
+               python: str | None = None) -> dict:
+    """Run `python script --worker JSON` with `package` first on the path; its last stdout line is JSON.
+    `python`: another interpreter (e.g. a venv with another MuJoCo); None: this one."""
     environment = {**os.environ, "PYTHONPATH": str(package), **(env or {})}
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         environment.setdefault(var, "1")
-    done = subprocess.run([sys.executable, str(script), "--worker", json.dumps(args)], env=environment,
+    done = subprocess.run([python or sys.executable, str(script), "--worker", json.dumps(args)], env=environment,
                           capture_output=True, text=True, timeout=timeout, cwd=str(ROOT))
     if done.returncode != 0:
         raise RuntimeError(f"{script.name} worker failed:\n{done.stderr[-3000:]}")
