@@ -29,6 +29,11 @@ class PhysicsConfig:
     cone: str = "elliptic"              # elliptic + impratio 10: 10x less creep than pyramidal (notes §1)
     impratio: float = 10.0              # Menagerie 2F-85, DexGraspBench
     noslip_iterations: int = 0          # 0: noslip costs 1.4-5x; creep at impratio 10 is ~0.13 mm/s
+    # MuJoCo's constraint islands (on by default since 3.3.6): a scene has one hand and one object,
+    # which touch in every step that matters, so island discovery is overhead. Off (mjDSBL_ISLAND)
+    # measured 2.3-2.5 % less CPU per L-bracket trial (mujoco 4.1.0, 160 trials, outcomes identical,
+    # final qpos within 1e-5 m), ~6 % on a quiet machine with 4.0.1; MJWarp has no islands at all.
+    islands: bool = False
     # -- contact: friction coefficients (sliding, torsional m, rolling m). Sliding 1.0 as ACRONYM and
     # GraspDataGen; rolling 1e-4 m as robosuite's table. Torsional 0.001 m, measured: DexGraspBench's
     # 0.02 m let a 1 mm rim strip resist 0.8 N m (a can held by its top 1 mm survived the pulls); at

@@ -365,6 +365,8 @@ def build_spec(obj, gripper, physics: PhysicsConfig | None = None, protocol: str
     opt.noslip_iterations = int(physics.noslip_iterations)
     opt.gravity = list(GRAVITY)
     opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)   # divergence must stay visible
+    if not physics.islands:
+        opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)  # one hand, one object (config.py)
     spec.worldbody.add_light(name="light", pos=[0.0, 0.0, 1.5], dir=[0.0, 0.0, -1.0])
     if protocol == "table":
         table = spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE,

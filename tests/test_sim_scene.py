@@ -37,6 +37,14 @@ def test_every_builtin_scene_compiles_and_steps_without_warning(name, protocol):
     assert (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table") >= 0) == (protocol == "table")
 
 
+def test_constraint_islands_are_off_unless_asked_for():
+    """One hand and one object touch in every step that matters: island discovery is skipped
+    (mjDSBL_ISLAND, PhysicsConfig.islands) unless the config asks for MuJoCo's default."""
+    bit = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    assert build_scene(load_builtin("box"), GRIPPER).model.opt.disableflags & bit
+    assert not build_scene(load_builtin("box"), GRIPPER, PhysicsConfig(islands=True)).model.opt.disableflags & bit
+
+
 def test_object_mass_and_inertia_come_from_the_mesh_and_density():
     box = load_builtin("box")                                   # 8 x 12 x 16 cm, 0.29 kg
     scene = build_scene(box, GRIPPER, PhysicsConfig(density=500.0))
