@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .trial import APPROACH, CLOSE, HOLD, LIFT, PULL, SQUEEZE, START, TrialRecord
+from .trial import APPROACH, CLOSE, HOLD, LIFT, PULL, SQUEEZE, TrialRecord
 
 OUTCOMES = ("lifted", "dropped", "slipped", "missed", "collision", "unstable")
 
@@ -26,16 +26,17 @@ OUTCOMES = ("lifted", "dropped", "slipped", "missed", "collision", "unstable")
 def _mats(quats: np.ndarray) -> np.ndarray:
     """(n, 4) [w x y z] unit quaternions -> (n, 3, 3) rotation matrices."""
     w, x, y, z = quats.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+    out = np.empty((len(quats), 3, 3))   # filled in place: judging runs beside the rollout threads
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return out
 
 
-def relative_motion(rec: TrialRecord, ref: int) -> tuple[np.ndarray, np.ndarray]:
+def relative_motion(rec: TrialRecord, ref: int, rots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample COM displacement (m) and rotation angle (rad) of the object in the hand frame,
-    relative to sample `ref`."""
-    rots = _mats(rec.object_quat)
+    relative to sample `ref` (`rots`: the object's rotation matrices, if already computed)."""
+    rots = _mats(rec.object_quat) if rots is None else rots
     com = rec.object_pos + rots @ rec.object_com
     rel_pos = (com - rec.hand_pos) @ rec.hand_rot          # hand frame
     rel_rot = np.einsum("ji,njk->nik", rec.hand_rot, rots)  # hand_rot^T @ R_obj
@@ -67,14 +68,14 @@ def classify(rec: TrialRecord, physics) -> dict:
                    grip_width=None, grip_width_end=None)
         return out
     out["lift_m"] = round(float(com_z[-1] - com_z[0]), 6)
-    slip, tilt = relative_motion(rec, ref)
+    slip, tilt = relative_motion(rec, ref, rots)
     after = slice(ref, n)
     out["slip_m"] = round(float(slip[-1]), 6)
     out["slip_max_m"] = round(float(slip[after].max()), 6)
     out["tilt_deg"] = round(math.degrees(float(tilt[-1])), 4)
 
-    before_close = np.isin(rec.phase, (START, APPROACH, CLOSE, SQUEEZE))
-    approach = np.isin(rec.phase, (START, APPROACH))
+    before_close = rec.phase <= SQUEEZE    # phase ids are in protocol order (START, APPROACH, CLOSE, SQUEEZE, ...)
+    approach = rec.phase <= APPROACH
     app_idx = np.flatnonzero(approach)
     pushed = 0.0
     if len(app_idx):
