@@ -87,6 +87,13 @@ def _limit_worker(args):
     return _limit(*args)
 
 
+def _validation_scene(build) -> dict:
+    """The rollout scene's options as validation sets them (sim/validate.py): no frame sensors,
+    where the revision being timed (a --baseline worker's) has the option."""
+    import inspect
+    return {"frame_sensors": False} if "frame_sensors" in inspect.signature(build).parameters else {}
+
+
 def _engine(name: str, obj, gripper, poses, mu, mass) -> tuple[list[str], dict]:
     from opgrasp.sim.batch import trial_result
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
@@ -104,7 +111,7 @@ def _engine(name: str, obj, gripper, poses, mu, mass) -> tuple[list[str], dict]:
             with perturbed(scene, float(f), float(s)):
                 out.append(trial_result(scene, p)["outcome"])
     else:
-        scene = build_rollout_scene(obj, gripper, None, "table")
+        scene = build_rollout_scene(obj, gripper, None, "table", **_validation_scene(build_rollout_scene))
         out = [r["outcome"] for r in run_trials(scene, poses, friction=mu, mass_scale=mass,
                                                 threads=int(name.split("_")[1]))]
     wall, cpu, main_cpu = time.perf_counter() - t0, time.process_time() - c0, time.thread_time() - m0

@@ -7,11 +7,15 @@ advance. Trials of one object share one compiled scene; each trial gets a cheap 
 object's mass, are model parameters.
 
 What `run_trial` reads from MjData after each chunk, rollout records per step: the state (qpos,
-time) and sensors added to the scene here: contact sensors (pad/object, palm/object, hand/table
-counts; the normals of hand/object contacts for the blocking test) and frame sensors (hand and
-object poses). Sensors are computed in the step's forward pass, as `d.xpos` and `d.contact` are
-when `run_trial` samples them, so the recorded samples are those of the reference at the same
-steps and `outcome.classify` judges them unchanged.
+time) and contact sensors added to the scene here (pad/object, palm/object, hand/table counts;
+the normals of hand/object contacts for the blocking test). Sensors are computed in the step's
+forward pass, as `d.xpos` and `d.contact` are when `run_trial` samples them, so the recorded
+samples are those of the reference at the same steps and `outcome.classify` judges them
+unchanged. The hand and object poses that pass saw are the state one step earlier (the object's
+free-joint qpos; the hand's slides turned by its fixed orientation), which rollout records too,
+so they are read from there rather than from frame sensors (issue 12: the three frame sensors
+cost 3 % of a mesh trial's CPU): validation builds its rollout scene without them
+(`frame_sensors=False`); the Warp engine, which samples only after each chunk, reads them.
 
 `float`: gravity is switched off while closing in the reference (`model.opt.gravity`), which no
 rollout input can change per step; here gravity stays on and an applied force of +m g at the
@@ -45,9 +49,10 @@ _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # Sensor layout (added in this order; each a slice of sensordata).
 _SENSORS = (("pad_neg", 1), ("pad_pos", 1), ("palm", 1), ("hand_table", 1),
             ("block", _BLOCK_SLOTS * 4), ("hand_pos", 3), ("obj_pos", 3), ("obj_quat", 4))
+_FRAMES = ("hand_pos", "obj_pos", "obj_quat")
 
 
-def _add_sensors(spec: mujoco.MjSpec) -> None:
+def _add_sensors(spec: mujoco.MjSpec, frames: bool = True) -> None:
     obj, geom, body, sub = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_BODY,
                             mujoco.mjtObj.mjOBJ_XBODY)
 
@@ -60,6 +65,8 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
     contact("palm", geom, "palm", obj, "object", 1 << _FOUND)
     contact("hand_table", sub, "hand", geom, "table", 1 << _FOUND)
     contact("block", sub, "hand", body, "object", (1 << _FOUND) | (1 << _NORMAL), _BLOCK_SLOTS, _MINDIST)
+    if not frames:
+        return
     xbody = mujoco.mjtObj.mjOBJ_XBODY   # the body frame (xpos, xquat), not its inertial frame
     for name, kind, target in (("hand_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS, "hand"),
                                ("obj_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS, "object"),
@@ -74,17 +81,20 @@ def _strip_table_sensor(spec: mujoco.MjSpec) -> None:
             spec.delete(s)
 
 
-def build_rollout_scene(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table") -> Scene:
-    """`build_scene` plus the sensors a rollout records (the dynamics are the same model's)."""
+def build_rollout_scene(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table",
+                        frame_sensors: bool = True) -> Scene:
+    """`build_scene` plus the sensors a rollout records (the dynamics are the same model's);
+    `frame_sensors`: also the hand and object poses as sensors, which the Warp engine reads and
+    `run_trials` does not need (validation builds its rollout scene without them)."""
     def extend(spec):
-        _add_sensors(spec)
+        _add_sensors(spec, frame_sensors)
         if protocol != "table":
             _strip_table_sensor(spec)
     scene = build_scene(obj, gripper, physics, protocol, extend=extend)
     m = scene.model
     slices, adr = {}, 0
     for name, dim in _SENSORS:
-        if protocol != "table" and name == "hand_table":
+        if (protocol != "table" and name == "hand_table") or (not frame_sensors and name in _FRAMES):
             continue
         sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"rollout_{name}")
         adr = int(m.sensor_adr[sid])
@@ -161,15 +171,36 @@ def _record(scene: Scene, states, sens, start_sens, start_state, sample_ends, ha
     where `run_trial` samples."""
     idx = np.array([e - 1 for e, _ in sample_ends])
     phase = np.concatenate([[START], [ph for _, ph in sample_ends]]).astype(np.int8)
+    nq = scene.model.nq
     st = np.vstack([start_state[None], states[idx]])
     se = np.vstack([start_sens[None], sens[idx]])
-    return record_from_samples(scene, st[:, 0], st[:, 1:1 + scene.model.nq], se, phase, hand_rot, mass_com, table)
+    # the poses the sample's forward pass saw: the state one step before it (the START sample's own)
+    seen = np.vstack([start_state[None, 1:1 + nq], states[np.maximum(idx - 1, 0), 1:1 + nq]])
+    seen[1:][idx < 1] = start_state[1:1 + nq]
+    frames = poses_from_qpos(scene, seen, hand_rot)
+    return record_from_samples(scene, st[:, 0], st[:, 1:1 + nq], se, phase, hand_rot, mass_com, table, frames)
 
 
-def record_from_samples(scene: Scene, time, qpos, se, phase, hand_rot, mass_com, table: bool) -> TrialRecord:
+def poses_from_qpos(scene: Scene, qpos: np.ndarray, hand_rot: np.ndarray):
+    """Hand position (n, 3), object position (n, 3) and unit quaternion (n, 4), world, from qpos
+    (n, nq), as MuJoCo's kinematics gives them (xpos, xquat): the hand body sits at the origin
+    turned by `hand_rot` and moves along its own axes; the object's free joint is its pose."""
+    o = scene.object_qpos
+    quat = qpos[:, o + 3:o + 7]
+    return (qpos[:, scene.hand_qpos] @ hand_rot.T, np.array(qpos[:, o:o + 3]),
+            quat / np.linalg.norm(quat, axis=1, keepdims=True))
+
+
+def record_from_samples(scene: Scene, time, qpos, se, phase, hand_rot, mass_com, table: bool,
+                        frames=None) -> TrialRecord:
     """A `TrialRecord` from sampled time (n,), qpos (n, nq), sensordata (n, nsensordata) and
-    phase (n,) arrays (first row: the START sample). Shared by the rollout and the Warp engines."""
+    phase (n,) arrays (first row: the START sample), and the hand position, object position and
+    quaternion `frames` ((n, 3), (n, 3), (n, 4)) the samples saw, or None: from the frame
+    sensors (`build_rollout_scene(..., frame_sensors=True)`). Shared by the rollout and the Warp
+    engines."""
     p, sl = scene.physics, scene.extra["rollout_sensors"]
+    if frames is None:
+        frames = (se[:, sl["hand_pos"]], se[:, sl["obj_pos"]], se[:, sl["obj_quat"]])
     bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(se).all(axis=1) | ~np.isfinite(time)
     stalled = np.flatnonzero(np.diff(time) <= 0)
     diverged, reason, n = False, "", len(time)
@@ -186,9 +217,8 @@ def record_from_samples(scene: Scene, time, qpos, se, phase, hand_rot, mass_com,
     count = (lambda name: np.rint(se[:n, sl[name]][:, 0]).astype(np.int32))
     return TrialRecord(
         protocol=scene.protocol, time=np.array(time[:n], dtype=float), phase=np.asarray(phase[:n], dtype=np.int8),
-        hand_pos=np.array(se[:n, sl["hand_pos"]], dtype=float),
-        object_pos=np.array(se[:n, sl["obj_pos"]], dtype=float),
-        object_quat=np.array(se[:n, sl["obj_quat"]], dtype=float),
+        hand_pos=np.array(frames[0][:n], dtype=float), object_pos=np.array(frames[1][:n], dtype=float),
+        object_quat=np.array(frames[2][:n], dtype=float),
         pad_q=np.array(qpos[:n, scene.pad_qpos], dtype=float),
         pad_contacts=np.column_stack([count("pad_neg"), count("pad_pos")]),
         palm_object=count("palm"), hand_table=count("hand_table") if table else np.zeros(n, dtype=np.int32),

@@ -184,7 +184,8 @@ def _runner(obj, gripper, physics, protocol, config, progress):
     (openings: each trial's pre-grasp opening, m, or None: fully open)."""
     if config.engine in ("rollout", "warp"):
         from .rollout import build_rollout_scene, run_trials
-        scene = build_rollout_scene(obj, gripper, physics, protocol)
+        # the rollout engine reads the poses from its recorded states; Warp reads frame sensors
+        scene = build_rollout_scene(obj, gripper, physics, protocol, frame_sensors=config.engine == "warp")
         if config.engine == "warp":
             from .warp_batch import run_trials_warp
 

@@ -84,6 +84,35 @@ def test_rollout_threads_do_not_change_outcomes():
     assert same(one, two)
 
 
+def test_poses_from_the_recorded_state_are_the_frame_sensors():
+    """The rollout reads the hand and object poses from qpos (sim/rollout.py poses_from_qpos):
+    they are what the frame sensors (MuJoCo's kinematics) give, for a turned hand and object."""
+    import mujoco
+    from opgrasp.sim.rollout import poses_from_qpos
+    from opgrasp.sim.scene import set_hand_orientation
+    scene = build_rollout_scene(BAR, GRIPPER)
+    m, d, sl = scene.model, scene.data, scene.extra["rollout_sensors"]
+    rot = tilted(30) @ np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    set_hand_orientation(scene, rot)
+    mujoco.mj_resetData(m, d)
+    d.qpos[scene.hand_qpos] = [0.01, -0.02, 0.3]
+    quat = np.array([0.9, 0.1, -0.3, 0.2])
+    d.qpos[scene.object_qpos:scene.object_qpos + 7] = np.concatenate([[0.05, 0.02, 0.1], quat / np.linalg.norm(quat)])
+    mujoco.mj_forward(m, d)
+    hand, pos, q = poses_from_qpos(scene, d.qpos[None], rot)
+    assert hand[0] == pytest.approx(d.sensordata[sl["hand_pos"]], abs=1e-12)
+    assert hand[0] == pytest.approx(rot @ [0.01, -0.02, 0.3], abs=1e-12)
+    assert pos[0] == pytest.approx(d.sensordata[sl["obj_pos"]], abs=1e-12)
+    assert q[0] == pytest.approx(d.sensordata[sl["obj_quat"]], abs=1e-12)
+
+
+def test_rollout_scene_without_frame_sensors_gives_the_same_results():
+    with_frames = run_trials(build_rollout_scene(load_builtin("box"), GRIPPER), BOX_POSES)
+    scene = build_rollout_scene(load_builtin("box"), GRIPPER, frame_sensors=False)
+    assert "hand_pos" not in scene.extra["rollout_sensors"]
+    assert same(run_trials(scene, BOX_POSES), with_frames)
+
+
 @pytest.mark.slow
 def test_warp_engine_gives_the_rollout_outcomes():
     """The [gpu] extra's engine (sim/warp_batch.py); on a CPU-only machine Warp's CPU device runs
