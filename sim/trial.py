@@ -179,13 +179,15 @@ def perturb_model(scene: Scene, model: mujoco.MjModel, friction: float | None, m
     """Set the sliding friction of the pads and the object (the pads win their contacts by
     priority) and scale the object's mass and inertia, in `model`: the scene's own or a copy of it.
     `friction` None and `mass_scale` 1 restore the nominal values."""
-    base = scene.extra.setdefault("nominal", {
-        "friction": scene.model.geom_friction.copy(), "mass": scene.model.body_mass.copy(),
-        "inertia": scene.model.body_inertia.copy(), "object_mass": scene.object_mass})
+    base = scene.extra.get("nominal")
+    if base is None:
+        base = scene.extra["nominal"] = {
+            "friction": scene.model.geom_friction.copy(), "mass": scene.model.body_mass.copy(),
+            "inertia": scene.model.body_inertia.copy(), "object_mass": scene.object_mass,
+            "touch": np.isin(scene.geom_role, (ROLE_PAD_NEG, ROLE_PAD_POS, ROLE_OBJECT))}
     model.geom_friction[:] = base["friction"]
     if friction is not None:
-        touch = np.isin(scene.geom_role, (ROLE_PAD_NEG, ROLE_PAD_POS, ROLE_OBJECT))
-        model.geom_friction[touch, 0] = friction
+        model.geom_friction[base["touch"], 0] = friction
     b = scene.object_body
     model.body_mass[:] = base["mass"]
     model.body_inertia[:] = base["inertia"]
