@@ -190,8 +190,9 @@ def against_baseline(ref: str, k: int, n: int, rounds: int, baseline: str, basel
     interpreter (experiments/legacy.py), rounds alternating which side goes first so both see the
     same load; medians over rounds, and whether every trial's outcome is the same on both sides.
     `baseline_python`: the baseline side's interpreter (e.g. a venv with another MuJoCo release)."""
-    from opgrasp.experiments.legacy import current_package, git_revision, legacy_package, run_worker
-    sides = {"current": current_package(), "baseline": legacy_package(baseline)}
+    from opgrasp.experiments.legacy import git_revision, legacy_package, run_worker
+    head = git_revision("HEAD")        # named now: a commit made while the rounds run is not this side
+    sides = {"current": legacy_package(head), "baseline": legacy_package(baseline)}
     python = {"current": None, "baseline": baseline_python}
     args = {"ref": ref, "k": k, "n": n, "engines": ["rollout_1", "rollout_2"]}
     runs = {side: [] for side in sides}
@@ -199,7 +200,7 @@ def against_baseline(ref: str, k: int, n: int, rounds: int, baseline: str, basel
         for side in (("current", "baseline") if r % 2 == 0 else ("baseline", "current")):
             runs[side].append(run_worker(Path(__file__), args, sides[side], python=python[side]))
     med = (lambda side, engine, key: float(np.median([row[engine][key] for row in runs[side]])))
-    out = {"revisions": {"current": git_revision("HEAD"), "baseline": git_revision(baseline)},
+    out = {"revisions": {"current": head, "baseline": git_revision(baseline)},
            "mujoco": {side: rows[0].get("mujoco") for side, rows in runs.items()},
            "opgrasp_files": {side: rows[0]["opgrasp_file"] for side, rows in runs.items()}}
     for side in sides:
