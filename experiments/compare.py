@@ -36,7 +36,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
                 progress=None, gripper: str = "plate", validate: int | None = None,
                 validate_trials: int = 8, validate_max: int | None = None, validate_nominal: str = "gate",
                 eval_perturbations: int | None = None, eval_seed: int | None = None,
-                preset: str = "everyday") -> dict:
+                preset: str = "everyday", baseline=None) -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
@@ -45,21 +45,61 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has
         none but its pre-grasp opening rule (everyday: width + 20 mm where it clears; paper: open).
     validate_max, validate_nominal, eval_perturbations, eval_seed : as `run_batch`, for both planners.
+    baseline : an earlier compare's antipodal `summary.json` to join instead of rerunning the
+        baseline (it does not depend on the paper planner); refused unless it was run with these
+        settings, on these objects and with the MuJoCo version installed now (`check_baseline`).
     """
     refs = objects if isinstance(objects, list) else compare_objects(str(objects), quick=quick)
     if quick and sample is None:
         sample = QUICK_SAMPLE
     out_dir = Path(out_dir)
-    summaries = {p: run_batch(refs, out_dir / p, planner=p, protocol="table", top=None if sample is None else top,
-                              sample=sample, workers=workers, seed=seed, support=support, use_ray=use_ray,
-                              progress=progress, gripper=gripper, validate=validate,
-                              validate_trials=validate_trials, validate_max=validate_max,
-                              validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
-                              eval_seed=eval_seed, preset=preset)
-                 for p in PLANNERS}
+    kw = dict(protocol="table", top=None if sample is None else top, sample=sample, seed=seed, support=support,
+              gripper=gripper, validate=validate, validate_trials=validate_trials, validate_max=validate_max,
+              validate_nominal=validate_nominal, eval_perturbations=eval_perturbations, eval_seed=eval_seed,
+              preset=preset)
+    reused = None if baseline is None else check_baseline(baseline, refs, kw)
+    summaries = {p: run_batch(refs, out_dir / p, planner=p, workers=workers, use_ray=use_ray, progress=progress, **kw)
+                 for p in PLANNERS if not (p == "antipodal" and reused is not None)}
+    if reused is not None:
+        summaries["antipodal"] = reused
+        write_summary_copy(out_dir / "antipodal" / "summary.json", reused)
     result = join(summaries)
     write_compare(out_dir, result)
     return result
+
+
+def check_baseline(path, refs, kw: dict) -> dict:
+    """The stored baseline summary at `path`, if it is what `run_batch` would compute now: the same
+    settings, the same objects in order and the installed MuJoCo; else one OpgraspError."""
+    import json
+
+    from opgrasp.batch import batch_settings
+    try:
+        summary = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise OpgraspError(f"cannot read the baseline summary {path} ({exc}); give an antipodal summary.json") from None
+    want = json.loads(json.dumps(batch_settings(planner="antipodal", **kw)))
+    have = summary.get("settings", {})
+    diff = sorted(k for k in set(want) | set(have) if want.get(k) != have.get(k))
+    if diff:
+        raise OpgraspError(f"the baseline summary {path} was run with other settings ({', '.join(diff)}); "
+                           "rerun the baseline (drop --baseline)")
+    names = [n for n, _ in refs]
+    if [r["name"] for r in summary.get("objects", [])] != names:
+        raise OpgraspError(f"the baseline summary {path} holds other objects; rerun the baseline (drop --baseline)")
+    import mujoco
+    ran = summary.get("machine", {}).get("mujoco")
+    if ran != mujoco.__version__:
+        raise OpgraspError(f"the baseline summary {path} was simulated with MuJoCo {ran}, this is "
+                           f"{mujoco.__version__}; rerun the baseline (drop --baseline) or install MuJoCo {ran}")
+    return summary
+
+
+def write_summary_copy(path: Path, data: dict) -> None:
+    """The reused baseline summary into this compare's folder, as it was (machine included)."""
+    from opgrasp.planner.grasps import write_json_atomic
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, data)
 
 
 def _delta(a, b):

@@ -598,7 +598,7 @@ def cmd_compare(args) -> int:
                              validate=args.validate, validate_trials=args.validate_trials,
                              validate_max=args.validate_max, validate_nominal=args.validate_nominal,
                              eval_perturbations=args.eval_perturbations, eval_seed=args.eval_seed,
-                             preset=args.preset)
+                             preset=args.preset, baseline=args.baseline)
     finally:
         bar.close()
     print(compare_markdown(result, figure=None).split("## Per object")[0].rstrip())
@@ -756,6 +756,8 @@ def _flags_compare(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--preset", choices=("everyday", "paper"), default="everyday",
                    help="the paper planner's settings: everyday (default) or paper (the paper's pipeline exactly)")
+    p.add_argument("--baseline", metavar="SUMMARY", help="join this earlier antipodal summary.json instead of rerunning "
+                   "the baseline (refused unless its settings, objects and MuJoCo version are this run's)")
     _add_gripper(p)
     validation_flags(p, default=20)   # both planners, as batch
     _eval_flags(p)

@@ -141,6 +141,17 @@ class PlannerConfig:
     # turned out of the pads at model margins h of 3-9 (toothpaste, hammer), so the disc model
     # overstates the torque the pads hold; 10 puts those margins in the term's steep part.
     hold_scale: float = 10.0
+    # Acceptance by hold margin (planner/accept.py, issue 9): reject a candidate whose hold margin
+    # (the h above, at the object's mass) is below this. None: no such test (the paper). Chosen on
+    # 60 random_urdfs objects (seed 1, not the compare's everyday set) at 600 and at 2,400 kg/m^3,
+    # every accepted grasp simulated once (table; experiments/hold_study.py, 18,470 grasps): the
+    # share that lifts is 0.74 for margins in [4, 5) and >= 0.80 in every bin from 5 up (0.35 in
+    # [1, 3)), so 5 is where a grasp's odds reach the validator's 0.75 success bar.
+    min_hold_margin: float | None = 5.0
+    # Where fewer candidates pass, the best-predicted others (highest margin) stay up to this many
+    # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 10, the
+    # validator's target and the top-10 the issue scores.
+    hold_keep: int = 10
     travel_scale: float = 0.2           # m, translation at which the from-pose reach term has fallen to 1/e
     preferred_approach: tuple = (0.0, 0.0, -1.0)  # object frame; from above, when no --from-pose
     seed: int = 0                        # LMedS subsets
@@ -152,7 +163,7 @@ class PlannerConfig:
         fixed back-offs, the linear centre-of-mass term, the plates always fully open. `backoff=(0.0,)` is the paper's search alone."""
         base = dict(voxel_split_faces=False, opposing_min_depth=None, opposing_fallback_angle=None, offer_criterion=False,
                     support_backoff=False, rank_torque=False,
-                    rank_paper_first=False, pregrasp_margin=None)
+                    rank_paper_first=False, pregrasp_margin=None, min_hold_margin=None)
         return cls(**{**base, **changes})
 
     def __post_init__(self):
@@ -178,6 +189,10 @@ class PlannerConfig:
         if self.opposing_fallback_angle is not None and not 0 < self.opposing_fallback_angle <= math.pi / 2:
             raise OpgraspError("opposing fallback angle must be in (0, 90] deg (or None: none), got "
                                f"{self.opposing_fallback_angle / DEG:g} deg")
+        if self.min_hold_margin is not None and not self.min_hold_margin >= 0:
+            raise OpgraspError(f"min hold margin must be >= 0 (or None: no hold test), got {self.min_hold_margin}")
+        if self.hold_keep < 0:
+            raise OpgraspError(f"hold keep must be >= 0, got {self.hold_keep}")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
 

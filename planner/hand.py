@@ -28,9 +28,10 @@ class Reason(enum.IntEnum):
     FINGER = 4     # an open plate would hit it on the way in, or while closing
     SUPPORT = 5    # the hand would cross the support plane (the table)
     CONE = 6       # the approach is outside the allowed cone
+    HOLD = 7       # the pads' predicted hold on the object at its mass is too small (`min_hold_margin`)
 
 
-REASONS = ("", "area", "width", "palm", "finger", "support", "cone")
+REASONS = ("", "area", "width", "palm", "finger", "support", "cone", "hold")
 
 
 @dataclass(frozen=True)

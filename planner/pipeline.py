@@ -16,7 +16,8 @@ from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import LABEL_NAMES, HoughResult, classify_shapes
 from opgrasp.planner.objects import MAX_EXTENT_M, MIN_EXTENT_M
 from opgrasp.planner.opposing import Opposing, find_opposing
-from opgrasp.planner.rank import estimated_mass, score_grasps
+from opgrasp.planner.accept import hold_filter
+from opgrasp.planner.rank import estimated_mass, hold_margin, score_grasps
 from opgrasp.planner.search import REASONS, Candidates, search_candidates
 from opgrasp.planner.voxels import VoxelGrid, thin_per_voxel, voxelize
 
@@ -34,6 +35,8 @@ class PlanResult:
     opposing: Opposing
     candidates: Candidates
     stats: dict = field(default_factory=dict)
+    index: np.ndarray | None = None   # (k,) each grasp's row in `candidates`
+    hold: np.ndarray | None = None    # (k,) each grasp's hold margin (rank.hold_margin); None without a mass
 
 
 def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: PlannerConfig = PlannerConfig(), *,
@@ -69,10 +72,12 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config)
     t4 = time.perf_counter()
     com = hough.centroid if center_of_mass is None else np.asarray(center_of_mass, dtype=float)
-    if mass is None and config.rank_torque:
+    if mass is None and (config.rank_torque or config.min_hold_margin is not None):
         mass = estimated_mass(cloud.points, config)
+    hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff)
+    cands = hold_filter(cands, hold, config)
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
-                          backoff=cands.backoff)
+                          backoff=cands.backoff, hold=hold)
     select = np.ones(len(scores), bool) if keep_rejected else cands.accepted
     # Best first: accepted before rejected, then (`rank_fallback_last`, issue 9) the strict tests'
     # grasps before those only the coverage additions accept, then by score; stable so ties keep
@@ -104,8 +109,10 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: accepted only by the coverage additions
     if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
         stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
+    if config.min_hold_margin is not None:     # issue 9: kept below the hold margin so the object keeps grasps
+        stats["candidates_hold_kept"] = int((cands.accepted & (hold < config.min_hold_margin)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
-                      candidates=cands, stats=stats)
+                      candidates=cands, stats=stats, index=order, hold=None if hold is None else hold[order])
 
 
 @dataclass(frozen=True)

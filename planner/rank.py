@@ -89,18 +89,20 @@ def gravity_lever(poses, center_of_mass, up) -> np.ndarray:
 
 
 def score_grasps(poses, areas, center_of_mass, gripper: Gripper, config: PlannerConfig = PlannerConfig(),
-                 from_pose=None, mass: float | None = None, backoff=None) -> np.ndarray:
+                 from_pose=None, mass: float | None = None, backoff=None, hold=None) -> np.ndarray:
     """(k,) scores in [0, 1] for (k, 4, 4) poses with (k, 2) pad areas.
 
     mass : kg, needed with `rank_torque` (the pipeline estimates it when the object gives none).
     backoff : (k,) m, the candidates' back-off (see `hold_margin`).
+    hold : (k,) the candidates' `hold_margin`, when already computed.
     """
     total = config.weight_area + config.weight_com + config.weight_reach
     area = np.clip(areas.min(axis=1) / gripper.pad_area, 0, 1)
     if config.rank_torque:
         if mass is None:
             raise OpgraspError("the torque-aware ranking needs the object's mass; pass mass=KG")
-        hold = hold_margin(poses, areas, center_of_mass, mass, gripper, config, backoff)
+        if hold is None:
+            hold = hold_margin(poses, areas, center_of_mass, mass, gripper, config, backoff)
         com = hold / (hold + config.hold_scale)
     else:
         com = 1 - np.minimum(com_distance(poses, center_of_mass) / gripper.max_opening, 1)

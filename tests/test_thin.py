@@ -183,7 +183,8 @@ def _hammer(density=3000.0):
 def test_head_heavy_hammer_is_grasped_near_its_centre_of_mass_not_at_the_handle_end():
     from opgrasp.sim import simulate
     hammer = _hammer()
-    result, trials = _plan_and_lift(hammer, top=1)
+    # The ranking alone: the hold test (tests/test_accept.py) would reject the handle-end grasps.
+    result, trials = _plan_and_lift(hammer, top=1, config=PlannerConfig(min_hold_margin=None))
     grasps = result.grasps
     dist = com_distance(grasps.poses, hammer.center_of_mass)
     assert dist[0] < 0.04, dist[0]                   # on the head or the handle beside it
