@@ -39,3 +39,35 @@ def test_all_grasps_goal_is_not_claimed_when_only_the_best_grasps_were_simulated
     assert g["all_grasps_points_mean"] is None and not g["all_grasps_met"]   # the batch mean covers b alone: +80
     assert g["top1_points"] == 50.0 and g["top10_points"] == 50.0
     assert "**not measured** here" in compare_markdown(result, figure=None)
+
+
+def test_compare_reuses_a_stored_baseline_only_when_it_is_what_would_be_rerun(tmp_path, capsys):
+    import mujoco
+    import pytest
+
+    from opgrasp.batch import batch_settings, summarize_batch
+    from opgrasp.errors import OpgraspError
+    from opgrasp.experiments.compare import check_baseline, compare_objects
+    refs = compare_objects("everyday:hex_bar")
+    kw = dict(protocol="table", top=1, sample=0, seed=0, support=True, gripper="plate", validate=None,
+              validate_trials=8, validate_max=None, validate_nominal="gate", eval_perturbations=None,
+              eval_seed=None, preset="everyday")
+    stored = {**summarize_batch([_row("hex_bar", 1, False, 0.0, 0.0)], batch_settings(planner="antipodal", **kw)),
+              "machine": {"mujoco": mujoco.__version__}}
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps(stored))
+    assert check_baseline(path, refs, kw)["objects"][0]["name"] == "hex_bar"
+    with pytest.raises(OpgraspError, match="other settings"):
+        check_baseline(path, refs, {**kw, "seed": 1})
+    with pytest.raises(OpgraspError, match="other objects"):
+        check_baseline(path, compare_objects("everyday:remote"), kw)
+    path.write_text(json.dumps({**stored, "machine": {"mujoco": "0.0.1"}}))
+    with pytest.raises(OpgraspError, match="MuJoCo 0.0.1"):
+        check_baseline(path, refs, kw)
+    # through the command line: the paper planner runs, the baseline is the stored one
+    path.write_text(json.dumps(stored))
+    out = tmp_path / "cmp"
+    assert main(["compare", "everyday:hex_bar", "-o", str(out), "--top", "1", "--sample", "0", "--no-validate",
+                 "--baseline", str(path)]) == 0
+    assert json.loads((out / "compare.json").read_text())["objects"][0]["antipodal"]["candidates"] == 1
+    assert (out / "paper" / "hex_bar.results.json").exists() and not (out / "antipodal" / "hex_bar.results.json").exists()
