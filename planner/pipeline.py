@@ -46,7 +46,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     center_of_mass : (3,) m, object frame; the cloud's centroid when not given
     from_pose : (4, 4) current hand pose in the object frame, for the reach term of the ranking
     keep_rejected : also return the rejected poses (accepted = False, with their reason)
-    mass : kg, for the torque-aware ranking; when not given, `config.density` x the cloud's hull volume
+    mass : kg, for the torque-aware ranking and the hold test; when not given, `config.density` x
+        the cloud's hull volume ranks, and the hold test (`min_hold_margin`) is skipped
     """
     if len(cloud) < MIN_POINTS:
         raise OpgraspError(f"the cloud has {len(cloud)} points; the planner needs at least {MIN_POINTS}")
@@ -72,10 +73,14 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config)
     t4 = time.perf_counter()
     com = hough.centroid if center_of_mass is None else np.asarray(center_of_mass, dtype=float)
-    if mass is None and (config.rank_torque or config.min_hold_margin is not None):
+    # The hold test needs the object's own mass: a cloud's default-density estimate (a camera's
+    # partial view of a 0.29 kg box reads 1.5 kg) only ranks, it rejects nothing.
+    weighed = mass is not None and config.min_hold_margin is not None
+    if mass is None and config.rank_torque:
         mass = estimated_mass(cloud.points, config)
     hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff)
-    cands = hold_filter(cands, hold, config)
+    if weighed:
+        cands = hold_filter(cands, hold, config)
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
                           backoff=cands.backoff, hold=hold)
     select = np.ones(len(scores), bool) if keep_rejected else cands.accepted
@@ -109,7 +114,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: accepted only by the coverage additions
     if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
         stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
-    if config.min_hold_margin is not None:     # issue 9: kept below the hold margin so the object keeps grasps
+    if weighed:     # issue 9: kept below the hold margin so the object keeps grasps
         stats["candidates_hold_kept"] = int((cands.accepted & (hold < config.min_hold_margin)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
                       candidates=cands, stats=stats, index=order, hold=None if hold is None else hold[order])

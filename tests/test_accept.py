@@ -110,3 +110,12 @@ def test_hammer_grasp_the_hold_test_rejects_drops_and_its_best_kept_grasp_lifts(
     trials = simulate(g.subset(np.array([0, far])), hammer, GRIPPER, protocol="table")
     assert trials[0]["outcome"] == "lifted", trials[0]
     assert trials[1]["outcome"] != "lifted", trials[1]
+
+
+def test_a_cloud_without_the_objects_mass_is_ranked_but_not_rejected_by_hold(hammer_plan):
+    from opgrasp.planner.pipeline import plan_cloud
+    hammer, result = hammer_plan
+    blind = plan_cloud(result.cloud, GRIPPER, dataclasses.replace(PlannerConfig(), support_plane=TABLE),
+                       center_of_mass=hammer.center_of_mass, keep_rejected=True)    # mass: estimated
+    assert blind.stats["rejected"]["hold"] == 0 and "candidates_hold_kept" not in blind.stats
+    assert blind.grasps.accepted.sum() > result.grasps.accepted.sum()
