@@ -5,7 +5,8 @@ closing axis against the weight's torque, and their friction along the pads agai
 is at least `config.min_hold_margin`. Coverage first: when fewer than `config.hold_keep`
 candidates pass, the best-predicted of the others (highest margin) stay, up to `hold_keep` in all,
 flagged `fallback` so the pipeline ranks them after every passing one (`rank_fallback_last`).
-The pipeline applies it only with the object's own mass (an object or mesh, not a bare cloud).
+The pipeline applies it only with the object's own mass (an object or mesh, not a bare cloud) and
+a support plane (the table: its threshold was measured with gravity's lever as the object is lifted).
 """
 from __future__ import annotations
 

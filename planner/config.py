@@ -147,7 +147,8 @@ class PlannerConfig:
     # every accepted grasp simulated once (table; experiments/hold_study.py, 18,470 grasps): the
     # share that lifts is 0.74 for margins in [4, 5) and >= 0.80 in every bin from 5 up (0.35 in
     # [1, 3)), so 5 is where a grasp's odds reach the validator's 0.75 success bar. Applied only
-    # with the object's own mass: a bare cloud's default-density estimate is too rough to reject by.
+    # as measured: with the object's own mass (not a bare cloud's density estimate) and a support
+    # plane (gravity's lever; without one the margin takes the worst direction's and only ranks).
     min_hold_margin: float | None = 5.0
     # Where fewer candidates pass, the best-predicted others (highest margin) stay up to this many
     # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 10, the

@@ -47,7 +47,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     from_pose : (4, 4) current hand pose in the object frame, for the reach term of the ranking
     keep_rejected : also return the rejected poses (accepted = False, with their reason)
     mass : kg, for the torque-aware ranking and the hold test; when not given, `config.density` x
-        the cloud's hull volume ranks, and the hold test (`min_hold_margin`) is skipped
+        the cloud's hull volume ranks, and the hold test (`min_hold_margin`) is skipped (as it is
+        without `config.support_plane`)
     """
     if len(cloud) < MIN_POINTS:
         raise OpgraspError(f"the cloud has {len(cloud)} points; the planner needs at least {MIN_POINTS}")
@@ -73,9 +74,11 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config)
     t4 = time.perf_counter()
     com = hough.centroid if center_of_mass is None else np.asarray(center_of_mass, dtype=float)
-    # The hold test needs the object's own mass: a cloud's default-density estimate (a camera's
-    # partial view of a 0.29 kg box reads 1.5 kg) only ranks, it rejects nothing.
-    weighed = mass is not None and config.min_hold_margin is not None
+    # The hold test needs what its threshold was measured with (config.py): the object's own mass
+    # (a cloud's default-density estimate, e.g. a camera's partial view of the 0.29 kg box, reads
+    # 1.5 kg) and a support plane (gravity's lever as the object is lifted; without one the margin
+    # takes the worst direction's lever). Otherwise the margin only ranks.
+    weighed = mass is not None and config.support_plane is not None and config.min_hold_margin is not None
     if mass is None and config.rank_torque:
         mass = estimated_mass(cloud.points, config)
     hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff)
@@ -106,7 +109,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "candidates": int(accepted.sum()),
         "candidate_voxels": int(len(np.unique(cands.voxel[accepted]))),
         "candidates_backed_off": int((accepted & (cands.backoff > 0)).sum()),   # the rest: the paper's own poses
-        "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS) if name},
+        "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS)
+                     if name and (name != "hold" or config.min_hold_margin is not None)},   # the paper's stats as before
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},
     }

@@ -97,7 +97,7 @@ def test_without_the_hold_test_the_handle_end_is_accepted(hammer_plan):
     hammer, result = hammer_plan
     off = _plan(hammer, PlannerConfig(min_hold_margin=None))
     assert off.grasps.accepted.sum() == result.grasps.accepted.sum() + (result.grasps.reasons == "hold").sum()
-    assert (off.grasps.reasons != "hold").all() and off.stats["rejected"]["hold"] == 0
+    assert (off.grasps.reasons != "hold").all() and "hold" not in off.stats["rejected"]
 
 
 @pytest.mark.slow
@@ -119,3 +119,23 @@ def test_a_cloud_without_the_objects_mass_is_ranked_but_not_rejected_by_hold(ham
                        center_of_mass=hammer.center_of_mass, keep_rejected=True)    # mass: estimated
     assert blind.stats["rejected"]["hold"] == 0 and "candidates_hold_kept" not in blind.stats
     assert blind.grasps.accepted.sum() > result.grasps.accepted.sum()
+
+
+def test_without_a_support_plane_the_hold_margin_only_ranks(hammer_plan):
+    from opgrasp.planner.pipeline import plan_cloud
+    hammer, result = hammer_plan
+    free = plan_cloud(result.cloud, GRIPPER, PlannerConfig(), center_of_mass=hammer.center_of_mass,
+                      mass=hammer.mass, keep_rejected=True)
+    assert free.stats["rejected"]["hold"] == 0 and free.grasps.accepted.sum() > result.grasps.accepted.sum()
+
+
+def test_paper_stats_have_no_hold_entry():
+    from opgrasp.planner.cloud import sample_cloud
+    from opgrasp.planner.config import SamplingConfig
+    from opgrasp.planner.objects import load_builtin
+    from opgrasp.planner.pipeline import plan_cloud
+    box = load_builtin("box")
+    cloud = sample_cloud(box.mesh, SamplingConfig(points_count=box.points_count), seed=0)
+    res = plan_cloud(cloud, config=PlannerConfig.paper(support_plane=TABLE), center_of_mass=box.center_of_mass,
+                     mass=box.mass)
+    assert "hold" not in res.stats["rejected"] and "candidates_hold_kept" not in res.stats

@@ -62,7 +62,7 @@ def test_keep_rejected_writes_rejected_poses_with_reasons(tmp_path, capsys):
     assert _run(["plan", "--object", "box", "-o", str(out), "--keep-rejected"], capsys)[0] == 0
     grasps = json.loads(out.read_text())["grasps"]
     rejected = [g for g in grasps if not g["accepted"]]
-    assert rejected and all(g["reason"] in ("area", "width", "palm", "finger", "support") for g in rejected)
+    assert rejected and all(g["reason"] in ("area", "width", "palm", "finger", "support", "hold") for g in rejected)
     first_rejected = next(i for i, g in enumerate(grasps) if not g["accepted"])
     assert all(g["accepted"] for g in grasps[:first_rejected])
 
