@@ -16,7 +16,8 @@ from opgrasp.planner.gripper import Gripper
 from opgrasp.planner.hough import LABEL_NAMES, HoughResult, classify_shapes
 from opgrasp.planner.objects import MAX_EXTENT_M, MIN_EXTENT_M
 from opgrasp.planner.opposing import Opposing, find_opposing
-from opgrasp.planner.rank import estimated_mass, score_grasps
+from opgrasp.planner.accept import hold_filter
+from opgrasp.planner.rank import estimated_mass, hold_margin, score_grasps
 from opgrasp.planner.search import REASONS, Candidates, search_candidates
 from opgrasp.planner.voxels import VoxelGrid, thin_per_voxel, voxelize
 
@@ -34,6 +35,8 @@ class PlanResult:
     opposing: Opposing
     candidates: Candidates
     stats: dict = field(default_factory=dict)
+    index: np.ndarray | None = None   # (k,) each grasp's row in `candidates`
+    hold: np.ndarray | None = None    # (k,) each grasp's hold margin (rank.hold_margin); None without a mass
 
 
 def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: PlannerConfig = PlannerConfig(), *,
@@ -43,7 +46,9 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     center_of_mass : (3,) m, object frame; the cloud's centroid when not given
     from_pose : (4, 4) current hand pose in the object frame, for the reach term of the ranking
     keep_rejected : also return the rejected poses (accepted = False, with their reason)
-    mass : kg, for the torque-aware ranking; when not given, `config.density` x the cloud's hull volume
+    mass : kg, for the torque-aware ranking and the hold test; when not given, `config.density` x
+        the cloud's hull volume ranks, and the hold test (`min_hold_margin`) is skipped (as it is
+        without `config.support_plane`)
     """
     if len(cloud) < MIN_POINTS:
         raise OpgraspError(f"the cloud has {len(cloud)} points; the planner needs at least {MIN_POINTS}")
@@ -69,10 +74,18 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config)
     t4 = time.perf_counter()
     com = hough.centroid if center_of_mass is None else np.asarray(center_of_mass, dtype=float)
+    # The hold test needs what its threshold was measured with (config.py): the object's own mass
+    # (a cloud's default-density estimate, e.g. a camera's partial view of the 0.29 kg box, reads
+    # 1.5 kg) and a support plane (gravity's lever as the object is lifted; without one the margin
+    # takes the worst direction's lever). Otherwise the margin only ranks.
+    weighed = mass is not None and config.support_plane is not None and config.min_hold_margin is not None
     if mass is None and config.rank_torque:
         mass = estimated_mass(cloud.points, config)
+    hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff)
+    if weighed:
+        cands = hold_filter(cands, hold, config)
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
-                          backoff=cands.backoff)
+                          backoff=cands.backoff, hold=hold)
     select = np.ones(len(scores), bool) if keep_rejected else cands.accepted
     # Best first: accepted before rejected, then (`rank_fallback_last`, issue 9) the strict tests'
     # grasps before those only the coverage additions accept, then by score; stable so ties keep
@@ -96,7 +109,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "candidates": int(accepted.sum()),
         "candidate_voxels": int(len(np.unique(cands.voxel[accepted]))),
         "candidates_backed_off": int((accepted & (cands.backoff > 0)).sum()),   # the rest: the paper's own poses
-        "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS) if name},
+        "rejected": {name: int((cands.reason == i).sum()) for i, name in enumerate(REASONS)
+                     if name and (name != "hold" or config.min_hold_margin is not None)},   # the paper's stats as before
         "labels": {name: int((hough.labels == i).sum()) for i, name in enumerate(LABEL_NAMES)},
         "seconds": {k: round(v, 6) for k, v in seconds.items()},
     }
@@ -104,8 +118,10 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: accepted only by the coverage additions
     if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
         stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
+    if weighed:     # issue 9: kept below the hold margin so the object keeps grasps
+        stats["candidates_hold_kept"] = int((cands.accepted & (hold < config.min_hold_margin)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
-                      candidates=cands, stats=stats)
+                      candidates=cands, stats=stats, index=order, hold=None if hold is None else hold[order])
 
 
 @dataclass(frozen=True)
