@@ -151,9 +151,11 @@ class PlannerConfig:
     # plane (gravity's lever; without one the margin takes the worst direction's and only ranks).
     min_hold_margin: float | None = 5.0
     # Where fewer candidates pass, the best-predicted others (highest margin) stay up to this many
-    # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 10, the
-    # validator's target and the top-10 the issue scores.
-    hold_keep: int = 10
+    # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 20, the
+    # validator's first chunk (ValidationConfig.top), so the test never shortens what validation
+    # gets to choose from. At 10 (the validator's target) the everyday validated top-10 fell from
+    # 97.3 to 93.0 % (hammer, dumbbell, phone, rock_cluster: no lifting grasp among 10 weak ones).
+    hold_keep: int = 20
     travel_scale: float = 0.2           # m, translation at which the from-pose reach term has fallen to 1/e
     preferred_approach: tuple = (0.0, 0.0, -1.0)  # object frame; from above, when no --from-pose
     seed: int = 0                        # LMedS subsets

@@ -88,9 +88,12 @@ def test_hammer_handle_end_is_rejected_for_its_hold_and_the_grasps_near_the_mass
     dist = com_distance(g.poses, hammer.center_of_mass)
     held = g.reasons == "hold"
     assert held.any() and (result.hold[held] < threshold).all()
-    assert (result.hold[g.accepted] >= threshold).all()    # enough pass, so none is kept below
+    passing = g.accepted & (result.hold >= threshold)
+    kept = g.accepted & (result.hold < threshold)          # fewer than hold_keep pass: the best others stay
+    assert kept.sum() == max(PlannerConfig().hold_keep - passing.sum(), 0)
+    assert not kept.any() or result.hold[kept].min() >= result.hold[held].max()
     assert dist[held].max() > 0.1                         # out at the handle's end
-    assert g.accepted.sum() >= PlannerConfig().hold_keep and dist[g.accepted].min() < 0.03
+    assert g.accepted.sum() >= PlannerConfig().hold_keep and dist[passing].min() < 0.03
 
 
 def test_without_the_hold_test_the_handle_end_is_accepted(hammer_plan):
