@@ -1,6 +1,8 @@
 """Issue 9 coverage: partners for tilted rim voxels (opposing.py) and the offered-area test's touch
 band (offer.py). pebble_4 (a faceted 103 x 66 x 33 mm stone) had no candidate and the phone
 (a 9 mm slab with rounded edges) two; the paper preset keeps neither change."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -97,14 +99,15 @@ def test_pebble_4_and_phone_grasps_lift_on_the_table(pebble, phone):
 
 @pytest.mark.parametrize("name", ["phone", "rock_cluster"])
 def test_main_grasps_come_first_unchanged_and_the_additions_after(name):
-    obj = resolve_object(f"everyday:{name}")
-    before = _plan(obj, MAIN).grasps
-    job = _plan(obj)
+    # the coverage additions alone: the hold test (planner/accept.py) also flags fallbacks
+    obj, cover = resolve_object(f"everyday:{name}"), PlannerConfig(min_hold_margin=None)
+    before = _plan(obj, dataclasses.replace(MAIN, min_hold_margin=None)).grasps
+    job = _plan(obj, cover)
     g, n = job.grasps, len(before)
     assert len(g) > n and job.stats["candidates_fallback"] == len(g) - n
     np.testing.assert_allclose(g.poses[:n], before.poses, atol=1e-12)   # main's list, in main's order
     np.testing.assert_allclose(g.scores[:n], before.scores, atol=1e-12)
-    no_tier = _plan(obj, PlannerConfig(rank_fallback_last=False)).grasps
+    no_tier = _plan(obj, dataclasses.replace(cover, rank_fallback_last=False)).grasps
     assert len(no_tier) == len(g) and (np.diff(no_tier.scores) <= 1e-12).all()
 
 
