@@ -35,6 +35,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
+from opgrasp.experiments import reached
 from opgrasp.experiments.heldout import analyse_heldout, render_heldout
 from opgrasp.planner.config import config_from_dict, config_to_dict
 
@@ -321,7 +322,7 @@ def object_poses(name: str, obj, cfg: StudyConfig, rng: np.random.Generator) -> 
             rows[k].append(v)
     return {"object": name, "set": "paper" if name in PAPER_OBJECTS else "everyday", "mass": obj.mass,
             "poses": poses, "source": source, "area_cloud": (area_cloud / gr.pad_area).tolist(), **rows,
-            "gripper": gr, "obj": obj}
+            "gripper": gr, "obj": obj, "cloud": cloud, "true": true, "config": job.config}   # the last three: reached.py
 
 
 def _round_robin(bins: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -726,10 +727,13 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
               "skipped_no_pose": skipped, "trials": len(cols["outcome"]), **analysis}
     report["findings"] = findings(report)
     report["heldout"] = analyse_heldout(cols, report, cfg)
+    reached_rows = reached.reached_table(objects, cfg)
+    _add_reached(report, cols, reached.expand(reached_rows, cols), cfg)
     report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     _write_trials(out_dir / TRIALS_FILE, cols)
+    reached.write(out_dir / reached.REACHED_FILE, reached_rows)
     (out_dir / "study.md").write_text(render_markdown(report))
     return report
 
@@ -771,15 +775,27 @@ def reanalyse(out_dir: Path, replay: bool = False) -> dict:
     report.update(analyse(cols, cfg.regimes(), cfg))
     report["findings"] = findings(report)
     report["heldout"] = analyse_heldout(cols, report, cfg)
-    if replay:
+    objects = None
+    path = out_dir / reached.REACHED_FILE
+    if replay or not path.exists():       # the poses re-planned (seeded, as the run did; about a minute)
         objects, _ = plan_objects(cfg)
-        if {o["object"]: len(o["poses"]) for o in objects} != {k: v["poses"] for k, v in report["objects"].items()}:
-            raise OpgraspError("re-planned poses differ from the recorded run; rerun `opgrasp study`")
+        reached.check_replanned(objects, cols)
+    if not path.exists():
+        reached.write(path, reached.reached_table(objects, cfg))
+    _add_reached(report, cols, reached.expand(reached.read(path), cols), cfg)
+    if replay:
         report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
     (out_dir / "study.md").write_text(render_markdown(report))
     return report
+
+
+def _add_reached(report: dict, cols: dict, feats: dict, cfg: StudyConfig) -> None:
+    """The planned-against-reached analysis (experiments/reached.py) and its headline findings."""
+    report["reached"] = reached.analyse_reached(cols, feats, report, cfg, report["heldout"]["band"])
+    if report["reached"]["band"]:
+        report["findings"] += reached.reached_findings(report["reached"])[:2]
 
 
 def _f(v, d=2):
@@ -900,6 +916,8 @@ def render_markdown(r: dict) -> str:
           f"**{'met' if g['goal_met'] else 'not met'}** ({len(g['band_regimes_meeting_goal'])} of {len(g['band'])} band regimes, "
           "both fold directions).", ""]
     L += render_heldout(r["heldout"]) if r.get("heldout") else []
+    ceiling = {k: e.get("pose_ceiling_loo") for k, e in (r.get("heldout") or {}).get("regimes", {}).items()}
+    L += reached.render_reached(r.get("reached"), ceiling)
     L += render_replay(r.get("reversal_replay"))
     L += _what_follows(r) + ["## Findings (generated from the numbers)", ""]
     L += [f"- {x}" for x in r["findings"]]
@@ -1015,6 +1033,25 @@ def write_figures(cols: dict, r: dict, out_dir: Path) -> dict:
         ax.legend(fontsize=7)
     fig.suptitle("Success vs contact area, three regimes (hardest, middle, easiest); collisions set apart", fontsize=10)
     figs["area"] = _savefig(fig, out_dir / "study_area.png")
+    rc = r.get("reached")
+    if rc and rc["band"]:        # 4. planned against reached pose, held out, band regimes
+        band = sorted(rc["band"], key=lambda k: rc["regimes"][k]["success_rate"])
+        fig, ax = plt.subplots(figsize=(8, 4))
+        shown = ("area_cloud", "area_cloud_reached", "phys_model", "reached_model")
+        for off, p in zip(np.linspace(-0.24, 0.24, len(shown)), shown):
+            e = [rc["regimes"][k]["auc"][p] for k in band]
+            y = np.array([v["auc"] for v in e], float)
+            lo, hi = np.array([v["low"] for v in e], float), np.array([v["high"] for v in e], float)
+            ax.errorbar(np.arange(len(band)) + off, y, yerr=[y - lo, hi - y], fmt="o" if "reached" in p else "s",
+                        ms=4, capsize=2, label=p + ("" if "reached" in p else " (planned)"))
+        ax.axhline(0.9, color="k", lw=0.6, ls="--")
+        ax.set_xticks(range(len(band)), band, rotation=40, ha="right", fontsize=7)
+        ax.set_ylim(0.4, 1.0)
+        ax.set_ylabel("held-out ROC AUC (object bootstrap 95 %)")
+        ax.legend(fontsize=7, ncol=2)
+        ax.set_title(f"Planned pose against reached pose: the {len(band)} band regimes (30-70 % lift), reached trials",
+                     fontsize=9)
+        figs["reached"] = _savefig(fig, out_dir / "study_reached.png")
     return {k: v.name for k, v in figs.items()}
 
 
