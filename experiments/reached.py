@@ -121,8 +121,9 @@ def expand(reached: dict, cols: dict) -> dict:
 
 
 def write(path: Path, reached: dict) -> None:
-    with gzip.open(path, "wt") as f:
-        json.dump(reached, f, separators=(",", ":"))
+    """Gzipped JSON with no timestamp in its header, so the bytes depend only on the rows."""
+    with open(path, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+        f.write(json.dumps(reached, separators=(",", ":")).encode())
 
 
 def read(path: Path) -> dict:
