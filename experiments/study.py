@@ -17,6 +17,11 @@ Predictors, each computed at the nominal pose (what a planner knows):
 - `ferrari_canny`: the L1 Ferrari-Canny epsilon (Ferrari & Canny 1992) of the two patches'
   friction cones (8 edges), torques divided by the object's radius about its centre of mass.
 
+The same predictors at the pose the hand reached (the planned pose composed with each trial's
+seeded hand-pose error, pads closed onto the true surface) are experiments/reached.py's, kept in
+DIR/study_reached.json.gz; experiments/noslip.py's measurements in DIR (noslip_*.json) are
+reported too.
+
 Trials whose hand hit the table or the object on the way in (`collision`) or whose simulation
 diverged (`unstable`) are set apart everywhere (AUCs, success rates and figures): contact area
 speaks to holding, not to reaching. Their counts are reported.
@@ -35,6 +40,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
+from opgrasp.experiments import noslip as noslip_study
 from opgrasp.experiments import reached
 from opgrasp.experiments.heldout import analyse_heldout, render_heldout
 from opgrasp.planner.config import config_from_dict, config_to_dict
@@ -783,6 +789,7 @@ def reanalyse(out_dir: Path, replay: bool = False) -> dict:
     if not path.exists():
         reached.write(path, reached.reached_table(objects, cfg))
     _add_reached(report, cols, reached.expand(reached.read(path), cols), cfg)
+    _add_noslip(report, out_dir)
     if replay:
         report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
@@ -796,6 +803,12 @@ def _add_reached(report: dict, cols: dict, feats: dict, cfg: StudyConfig) -> Non
     report["reached"] = reached.analyse_reached(cols, feats, report, cfg, report["heldout"]["band"])
     if report["reached"]["band"]:
         report["findings"] += reached.reached_findings(report["reached"])[:2]
+
+
+def _add_noslip(report: dict, out_dir: Path) -> None:
+    """The folder's noslip measurements (experiments/noslip.py writes noslip_*.json) and their finding."""
+    report["noslip"] = [json.loads(p.read_text()) for p in sorted(out_dir.glob("noslip_*.json"))]
+    report["findings"] += noslip_study.finding(report["noslip"])
 
 
 def _f(v, d=2):
@@ -919,6 +932,8 @@ def render_markdown(r: dict) -> str:
     ceiling = {k: e.get("pose_ceiling_loo") for k, e in (r.get("heldout") or {}).get("regimes", {}).items()}
     L += reached.render_reached(r.get("reached"), ceiling)
     L += render_replay(r.get("reversal_replay"))
+    for run in r.get("noslip") or []:
+        L += noslip_study.render(run)
     L += _what_follows(r) + ["## Findings (generated from the numbers)", ""]
     L += [f"- {x}" for x in r["findings"]]
     L += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in r["figures"].items()]

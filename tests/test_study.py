@@ -1,4 +1,6 @@
 """The criterion study's predictors on known geometry, its statistics, and its quick run end to end."""
+import json
+
 import numpy as np
 import pytest
 import trimesh
@@ -84,6 +86,26 @@ def test_quick_study_writes_its_report(tmp_path):
         assert (tmp_path / name).stat().st_size > 1000
     text = (tmp_path / "study.md").read_text()
     assert "Held out" in text and "mu0.3_F5_m1" in text
+    # the reached-pose rows: one per trial; --reanalyse re-plans and rewrites them byte for byte
+    from opgrasp.experiments import reached
+    from opgrasp.experiments.study import reanalyse
+    path = tmp_path / reached.REACHED_FILE
+    rows, data = reached.read(path), path.read_bytes()
+    assert len(rows["object"]) == report["trials"] // len(cfg.regimes())
+    path.unlink()
+    (tmp_path / "noslip_F5_m1.json").write_text(json.dumps(NOSLIP))
+    again = reanalyse(tmp_path)
+    assert path.read_bytes() == data and again["reached"]["band"] == report["reached"]["band"]
+    assert "Noslip against the friction reversals" in (tmp_path / "study.md").read_text()
+    assert any(x.startswith("Noslip (3 iterations") for x in again["findings"])
+
+
+NOSLIP = {"machine": {"mujoco": "4.1.0", "cpu": "x"}, "force": 5.0, "mass_scale": 1.0, "frictions": [0.3, 1.0],
+          "noslip": 3, "stride": 1, "trials_per_regime": 5, "seconds_per_trial": {"0": 0.05, "3": 0.06},
+          "reproduced": {"mu0.3_F5_m1": 5, "mu1_F5_m1": 5},
+          "success": {"0": {"mu0.3_F5_m1": 0.4, "mu1_F5_m1": 0.2}, "3": {"mu0.3_F5_m1": 0.4, "mu1_F5_m1": 0.4}},
+          "reversals": {"mu0.3_F5_m1 -> mu1_F5_m1": {"0": {"lifted_at_lower": 2, "failed_at_higher": 1},
+                                                     "3": {"lifted_at_lower": 2, "failed_at_higher": 0}}}}
 
 
 def test_logistic_fit_weights_the_informative_column():
