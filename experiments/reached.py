@@ -157,6 +157,22 @@ REACHED_MODEL = ("lever_reached", "hold_ratio_reached", "swing_reached", "wedge_
 # reached features existed, so nothing about it was chosen on the trials it scores
 
 
+SQUEEZE_MODEL = REACHED_MODEL + ("contacts_squeeze", "turn_squeeze")
+# reached_model plus what MuJoCo's contact is at the end of the squeeze (experiments/squeeze.py):
+# log(1 + the fewer contact points of the two pads) and minus the turn while closing; form fixed a priori
+
+
+def squeeze_columns(squeeze: dict | None, cols: dict) -> dict:
+    """experiments/squeeze.py's rows aligned to the trial table (NaN for trials it did not re-run)."""
+    if not squeeze:
+        return {}
+    index = {k: i for i, k in enumerate(zip(*(squeeze[c] for c in ("object", "pose", "trial", "regime"))))}
+    rows = np.array([index.get(k, -1) for k in zip(*(cols[c] for c in ("object", "pose", "trial", "regime")))])
+    have = rows >= 0
+    pick = lambda v: np.where(have, np.asarray(v, float)[np.maximum(rows, 0)], np.nan)   # noqa: E731
+    return {"contacts_squeeze": np.log1p(pick(squeeze["contacts"])), "turn_squeeze": -pick(squeeze["turn"])}
+
+
 def reached_predictors(cols: dict, feats: dict, masses: dict, regimes: dict) -> dict:
     """Per trial row, higher is better: the reached pose's area, lever, hold ratio (with the
     regime's mu, F and mass, as heldout.predictor_table at the planned pose), swing, wedge, skew."""
@@ -185,17 +201,20 @@ def within_pose_auc(score, ok, pose_keys) -> tuple[float | None, int]:
     return (wins / pairs if pairs else None), pairs
 
 
-def analyse_reached(cols: dict, feats: dict, report: dict, cfg, band: list) -> dict:
+def analyse_reached(cols: dict, feats: dict, report: dict, cfg, band: list, squeeze: dict | None = None) -> dict:
     """Per band regime: held-out AUC (object-level bootstrap interval) of each predictor at the
-    planned and at the reached pose, the two models leave-one-object-out and across the two folds,
-    and each score's within-pose AUC."""
+    planned and at the reached pose, the models leave-one-object-out and across the two folds, and
+    each score's within-pose AUC; `squeeze` (experiments/squeeze.py's rows) adds squeeze_model
+    where every trial of the regime was re-run."""
     from opgrasp.experiments import criterion as crit
     from opgrasp.experiments import heldout as ho
     masses = {k: v["mass_kg"] for k, v in report["objects"].items()}
     regimes = {r["name"]: r for r in cfg.regimes()}
     table = {**ho.predictor_table(cols, masses, regimes), "area_mesh": np.asarray(cols["area_mesh"], float),
-             **reached_predictors(cols, feats, masses, regimes)}
+             **reached_predictors(cols, feats, masses, regimes), **squeeze_columns(squeeze, cols)}
     columns = {"phys_model": ho.MODELS["phys_model"], "reached_model": REACHED_MODEL}
+    if squeeze:
+        columns["squeeze_model"] = SQUEEZE_MODEL
     outcome, reg, objects = np.asarray(cols["outcome"]), np.asarray(cols["regime"]), np.asarray(cols["object"])
     pose_key = np.char.add(np.char.add(objects.astype(str), "|"), np.asarray(cols["pose"]).astype(str))
     ok_all, reached = outcome == "lifted", ~np.isin(outcome, ("collision", "unstable"))
@@ -208,6 +227,8 @@ def analyse_reached(cols: dict, feats: dict, report: dict, cfg, band: list) -> d
         folds = {}
         for model, c in columns.items():
             x = np.column_stack([table[k][m] for k in c])
+            if np.isnan(x).any():                 # squeeze states not recorded for this regime
+                continue
             scores[model] = crit.leave_one_group_out(x, ok, groups, ho._fit, ho._predict)
             folds[model] = []
             for train, test in ((report["folds"][0], report["folds"][1]), (report["folds"][1], report["folds"][0])):
@@ -220,8 +241,10 @@ def analyse_reached(cols: dict, feats: dict, report: dict, cfg, band: list) -> d
                      "split_pairs": within_pose_auc(scores["area_mesh_reached"], ok, pose_key[m])[1],
                      "folds": folds}
     goal = [k for k in band if (out[k]["auc"]["reached_model"]["auc"] or 0) >= 0.9]
+    sq = [k for k in band if "squeeze_model" in out[k]["auc"]]
     return {"pairs": [list(p) for p in PAIRS], "model_columns": {k: list(v) for k, v in columns.items()},
-            "regimes": out, "band": list(band), "goal_regimes": goal}
+            "regimes": out, "band": list(band), "goal_regimes": goal, "squeeze_regimes": sq,
+            "squeeze_goal_regimes": [k for k in sq if (out[k]["auc"]["squeeze_model"]["auc"] or 0) >= 0.9]}
 
 
 def _f(v):
@@ -247,23 +270,28 @@ def render_reached(a: dict | None, pose_ceiling: dict | None = None) -> list[str
          "pads closed onto the true surface there (the contact the simulation makes; a planner cannot know it). "
          "`reached_model` is `phys_model`'s logistic, the same five columns (" + ", ".join(a["model_columns"]["reached_model"])
          + ") computed at the reached pose, fitted per regime and scored leave-one-object-out; its form was fixed before "
-         "the reached features existed. Object-level bootstrap 95 % intervals. 'within pose': the AUC over pairs of "
+         "the reached features existed. `squeeze_model` adds what MuJoCo's contact is when the squeeze ends (experiments/"
+         "squeeze.py re-ran the band's trials): log(1 + the fewer contact points of the two pads) and the object's turn "
+         "while the pads closed; known before the lift, but only to a simulation or a sensor. Object-level bootstrap 95 % intervals. 'within pose': the AUC over pairs of "
          "trials of one pose (one lifted, one failed), what a score knows of the hand-pose error (0.50 for any planned-"
          "pose score).", "",
          "| regime | n | success | area_cloud: planned / reached | area_mesh: planned / reached | hold_ratio: planned / "
-         "reached | phys_model (planned) | reached_model | folds A->B, B->A: phys_model / reached_model | within pose "
-         "(split pairs): area_mesh_reached / reached_model | pose ceiling (other trials) |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "reached | phys_model (planned) | reached_model | squeeze_model | folds A->B, B->A: phys_model / reached_model / "
+         "squeeze_model | within pose (split pairs): area_mesh_reached / reached_model / squeeze_model | pose ceiling "
+         "(other trials) |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in order:
         e = regs[k]
         u = e["auc"]
         fo = e["folds"]
+        sq = "squeeze_model" in u
         L.append(f"| {k} | {e['n']} | {_f(e['success_rate'])} | {ci(u['area_cloud'])} / {ci(u['area_cloud_reached'])} | "
                  f"{ci(u['area_mesh'])} / {ci(u['area_mesh_reached'])} | {_f(u['hold_ratio']['auc'])} / "
                  f"{_f(u['hold_ratio_reached']['auc'])} | {ci(u['phys_model'])} | {ci(u['reached_model'])} | "
-                 f"{_f(fo['phys_model'][0])}, {_f(fo['phys_model'][1])} / {_f(fo['reached_model'][0])}, "
-                 f"{_f(fo['reached_model'][1])} | ({e['split_pairs']}) {_f(e['within_pose']['area_mesh_reached'])} / "
-                 f"{_f(e['within_pose']['reached_model'])} | {_f((pose_ceiling or {}).get(k))} |")
+                 f"{ci(u['squeeze_model']) if sq else 'n/a'} | "
+                 + " / ".join(", ".join(_f(v) for v in fo[p]) for p in fo) + f" | ({e['split_pairs']}) "
+                 + " / ".join(_f(e["within_pose"].get(p)) for p in ("area_mesh_reached", "reached_model", "squeeze_model"))
+                 + f" | {_f((pose_ceiling or {}).get(k))} |")
     L += [""] + [f"- {x}" for x in reached_findings(a, pose_ceiling)] + [""]
     return L
 
@@ -295,6 +323,14 @@ def reached_findings(a: dict, pose_ceiling: dict | None = None) -> list[str]:
                               f"moves by {shift:+.2f} (median): what limits the criterion is ranking the poses of objects "
                               "it never saw, not the error within a pose." if abs(shift) < 0.02 else
                               f"; the pooled AUC moves by {shift:+.2f} (median).")]
+    sq = a.get("squeeze_regimes") or []
+    if sq:
+        out.append(f"With MuJoCo's contact at the end of the squeeze (squeeze_model, {len(sq)} regimes): "
+                   f"{_span([regs[k]['auc']['squeeze_model']['auc'] for k in sq])}, >= 0.9 in "
+                   f"{len(a['squeeze_goal_regimes'])} of {len(sq)} ({', '.join(a['squeeze_goal_regimes']) or 'none'}); "
+                   f"across the folds {_span([v for k in sq for v in regs[k]['folds']['squeeze_model']])}; within a pose "
+                   f"{_span([regs[k]['within_pose']['squeeze_model'] for k in sq])}. Goal with it: "
+                   f"**{'met' if len(a['squeeze_goal_regimes']) == n else 'not met'}**.")
     if pose_ceiling:
         out.append(f"For scale, the pose ceiling (each trial scored by its pose's other trials) is "
                    f"{_span([pose_ceiling.get(k) for k in band])}; reached_model stays below it in "

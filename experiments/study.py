@@ -19,8 +19,9 @@ Predictors, each computed at the nominal pose (what a planner knows):
 
 The same predictors at the pose the hand reached (the planned pose composed with each trial's
 seeded hand-pose error, pads closed onto the true surface) are experiments/reached.py's, kept in
-DIR/study_reached.json.gz; experiments/noslip.py's measurements in DIR (noslip_*.json) are
-reported too.
+DIR/study_reached.json.gz; experiments/squeeze.py's per-trial contact after the squeeze
+(DIR/study_squeeze.json.gz) and experiments/noslip.py's measurements (DIR/noslip_*.json) are
+reported where DIR has them.
 
 Trials whose hand hit the table or the object on the way in (`collision`) or whose simulation
 diverged (`unstable`) are set apart everywhere (AUCs, success rates and figures): contact area
@@ -734,7 +735,7 @@ def run_study(out_dir: Path, *, quick: bool = False, workers: int = 2, seed: int
     report["findings"] = findings(report)
     report["heldout"] = analyse_heldout(cols, report, cfg)
     reached_rows = reached.reached_table(objects, cfg)
-    _add_reached(report, cols, reached.expand(reached_rows, cols), cfg)
+    _add_reached(report, cols, reached.expand(reached_rows, cols), cfg, out_dir)
     report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
     write_json_atomic(out_dir / "study.json", report)
@@ -788,7 +789,7 @@ def reanalyse(out_dir: Path, replay: bool = False) -> dict:
         reached.check_replanned(objects, cols)
     if not path.exists():
         reached.write(path, reached.reached_table(objects, cfg))
-    _add_reached(report, cols, reached.expand(reached.read(path), cols), cfg)
+    _add_reached(report, cols, reached.expand(reached.read(path), cols), cfg, out_dir)
     _add_noslip(report, out_dir)
     if replay:
         report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
@@ -798,11 +799,16 @@ def reanalyse(out_dir: Path, replay: bool = False) -> dict:
     return report
 
 
-def _add_reached(report: dict, cols: dict, feats: dict, cfg: StudyConfig) -> None:
-    """The planned-against-reached analysis (experiments/reached.py) and its headline findings."""
-    report["reached"] = reached.analyse_reached(cols, feats, report, cfg, report["heldout"]["band"])
+def _add_reached(report: dict, cols: dict, feats: dict, cfg: StudyConfig, out_dir: Path) -> None:
+    """The planned-against-reached analysis (experiments/reached.py, with experiments/squeeze.py's
+    states where DIR has them) and its headline findings."""
+    from opgrasp.experiments.squeeze import SQUEEZE_FILE
+    path = out_dir / SQUEEZE_FILE
+    squeeze = reached.read(path) if path.exists() else None
+    report["reached"] = reached.analyse_reached(cols, feats, report, cfg, report["heldout"]["band"], squeeze)
     if report["reached"]["band"]:
-        report["findings"] += reached.reached_findings(report["reached"])[:2]
+        lines = reached.reached_findings(report["reached"])
+        report["findings"] += lines[:2] + [x for x in lines if x.startswith("With MuJoCo's contact")]
 
 
 def _add_noslip(report: dict, out_dir: Path) -> None:

@@ -133,3 +133,14 @@ def test_a_reached_lever_rule_is_found_by_the_reached_model_only():
     assert a["goal_regimes"] == band
     text = "\n".join(reached.render_reached(a))
     assert "**met**" in text and "reached_model" in text
+    # squeeze states of the first regime only: squeeze_model there alone, aligned row by row
+    first = np.asarray(cols["regime"]) == band[0]
+    keys = {k: list(np.asarray(cols[k])[first]) for k in ("object", "pose", "trial", "regime")}
+    squeeze = {**keys, "contacts": list(np.where(feats["lever"][first] < 0.015, 3, 1)), "turn": [0.0] * int(first.sum())}
+    aligned = reached.squeeze_columns(squeeze, cols)
+    assert np.isnan(aligned["contacts_squeeze"][~first]).all()
+    assert aligned["contacts_squeeze"][first] == pytest.approx(np.log1p(squeeze["contacts"]))
+    b = reached.analyse_reached(cols, feats, report, CFG, band, squeeze)
+    assert b["squeeze_regimes"] == [band[0]] and b["regimes"][band[0]]["auc"]["squeeze_model"]["auc"] > 0.95
+    assert all("squeeze_model" not in b["regimes"][k]["auc"] for k in band[1:])
+    assert "squeeze_model, 1 regimes" in "\n".join(reached.render_reached(b))
