@@ -97,6 +97,15 @@ def sampled_states(obj, gripper, poses, mu, mass, every: int = 5):
     return scene, states, summary
 
 
+def _restore(scene, st, quat) -> None:
+    """Put a sampled step back: its hand placement and state, positions and com computed."""
+    m, d = scene.model, scene.data
+    m.body_quat[scene.hand_body] = quat
+    mujoco.mj_setState(m, d, st, _STATE)
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+
+
 def _collide(scene, states, off=(), reps: int = 3) -> float:
     """us per mj_collision over the sampled states with geoms `off` out of collision."""
     m, d = scene.model, scene.data
@@ -106,10 +115,7 @@ def _collide(scene, states, off=(), reps: int = 3) -> float:
     total = 0.0
     try:
         for st, quat in states:
-            m.body_quat[scene.hand_body] = quat
-            mujoco.mj_setState(m, d, st, _STATE)
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
+            _restore(scene, st, quat)
             t0 = time.perf_counter()
             for _ in range(reps):
                 mujoco.mj_collision(m, d)
@@ -130,10 +136,7 @@ def narrow_pairs(scene, states) -> dict:
     mujoco.set_mjcb_contactfilter(keep)
     try:
         for st, quat in states:
-            m.body_quat[scene.hand_body] = quat
-            mujoco.mj_setState(m, d, st, _STATE)
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
+            _restore(scene, st, quat)
             mujoco.mj_collision(m, d)
     finally:
         mujoco.set_mjcb_contactfilter(None)

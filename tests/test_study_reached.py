@@ -4,25 +4,19 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import trimesh
 from scipy.spatial.transform import Rotation
 
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import reached
 from opgrasp.experiments.study import StudyConfig, closed_patches, patch_radius, torque_margin
-from opgrasp.planner.cloud import sample_cloud
-from opgrasp.planner.config import PlannerConfig, SamplingConfig
+from opgrasp.planner.config import PlannerConfig
 from opgrasp.planner.gripper import load_gripper
 
 GRIPPER = load_gripper("plate")
 
+from test_study import slab  # noqa: E402,F401  (the 6 cm slab fixture, shared)
 
-@pytest.fixture(scope="module")
-def slab():
-    """A 6 cm thick slab (faces at x = +-3 cm) with 20 x 20 cm faces, noise-free points at 40 per cm^2."""
-    mesh = trimesh.creation.box(extents=(0.06, 0.2, 0.2))
-    return sample_cloud(mesh, SamplingConfig(points_count=int(mesh.area * 4e5), normal_noise_sigma=0.0,
-                                             position_noise_sigma=0.0), seed=0)
+
 
 
 def _object(slab, pose, com=(0.0, 0.02, 0.0)):
