@@ -115,7 +115,7 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         "seconds": {k: round(v, 6) for k, v in seconds.items()},
     }
     if config.opposing_fallback_angle is not None or (config.offer_criterion and config.offer_tolerance is not None):
-        stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: accepted only by the coverage additions
+        stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: coverage additions and hold-test keeps
     if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
         stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
     if weighed:     # issue 9: kept below the hold margin so the object keeps grasps
