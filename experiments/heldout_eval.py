@@ -35,15 +35,20 @@ from opgrasp.planner.config import config_from_dict, config_to_dict
 ORDERS = ("planner", "gate", "off")
 
 
-def heldout_config(validation: dict, m: int, eval_seed: int | None, noise: str = "full"):
-    """The held-out draws' ValidationConfig (`sim.batch.heldout_config`, `noise` full or pose) for a
-    batch's validation settings; `eval_seed` None: the validation's seed + 1."""
+def heldout_config(validation: dict, m: int, eval_seed: int | None, noise: str = "full", friction: float = 1.0):
+    """The held-out draws' ValidationConfig (`sim.batch.heldout_config`, `noise` full or pose, pose
+    at sliding `friction`: the batch's) for a batch's validation settings; `eval_seed` None: the
+    validation's seed + 1."""
     from opgrasp.sim.batch import heldout_config as config
-    from opgrasp.sim.config import PhysicsConfig
     from opgrasp.sim.validate import ValidationConfig
     base = config_from_dict(ValidationConfig, validation)
     return config(m, int(base.seed) + 1 if eval_seed is None else int(eval_seed), base, noise=noise,
-                  friction=PhysicsConfig().friction[0])
+                  friction=friction)
+
+
+def _friction(settings: dict) -> float:
+    """The batch's sliding friction (its results files' `physics`), at which pose-only draws run."""
+    return float(settings["physics"]["friction"][0])
 
 
 def order_scores(lifted: np.ndarray, order: np.ndarray, top: int = 10) -> dict:
@@ -81,7 +86,7 @@ def eval_object(folder: Path, name: str, m: int, eval_seed: int | None, noise: s
     if settings["validate"]["nominal"] != "gate":
         raise OpgraspError(f"{folder} was validated with nominal '{settings['validate']['nominal']}'; "
                            "this evaluation reads the gate's order from the files (run with the default)")
-    config = heldout_config(settings["validate"], m, eval_seed, noise)
+    config = heldout_config(settings["validate"], m, eval_seed, noise, _friction(settings))
     row = {"name": name, "candidates": len(grasps), "error": data.get("error")}
     if len(grasps) == 0 or data.get("error"):
         return row
@@ -139,8 +144,9 @@ def run(folder: Path, out: Path, m: int, eval_seed: int | None, only=None, noise
         rows.append(eval_object(folder, name, m, eval_seed, noise))
         print(name, rows[-1].get("seconds"), round(os.getloadavg()[0], 2), flush=True)
     first = next((folder / f"{n}.results.json" for n in names if (folder / f"{n}.results.json").exists()), None)
-    validation = json.loads(first.read_text())["batch"]["settings"]["validate"] if first else {}
-    config = heldout_config(validation, m, eval_seed, noise) if validation else None
+    settings = json.loads(first.read_text())["batch"]["settings"] if first else {}
+    validation = settings.get("validate") or {}
+    config = heldout_config(validation, m, eval_seed, noise, _friction(settings)) if validation else None
     result = {"format": "opgrasp.heldout_eval/1", "folder": str(folder), "m": int(m), "noise": noise,
               "eval_seed": None if config is None else int(config.seed),
               "validation_seed": validation.get("seed"),

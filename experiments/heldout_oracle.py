@@ -13,6 +13,7 @@ Run: python -m opgrasp.experiments.heldout_oracle FOLDER -o OUT.json [-m 8] [--e
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from pathlib import Path
@@ -21,7 +22,8 @@ import numpy as np
 
 
 def object_rates(folder: Path, grasp_file: Path, m: int, seed: int, noise: str) -> dict | None:
-    """Held-out success (M draws) of each validated candidate of one object, in the file's order."""
+    """Held-out success (M draws) of each validated candidate of one object, in the file's order,
+    under the batch's protocol and physics (its results file)."""
     from opgrasp.experiments.heldout_eval import _object
     from opgrasp.planner.config import config_from_dict
     from opgrasp.planner.grasps import read_grasp_file
@@ -36,11 +38,12 @@ def object_rates(folder: Path, grasp_file: Path, m: int, seed: int, noise: str) 
     if k == 0:
         return None
     name = grasp_file.name[: -len(".grasps.json")]
+    settings = json.loads((folder / f"{name}.results.json").read_text())["batch"]["settings"]
     gripper = gripper_from_dict(data["gripper"])
     physics = resolve(None, gripper)
-    scene = build_rollout_scene(_object(data["object"], name, folder), gripper, physics, "table")
+    scene = build_rollout_scene(_object(data["object"], name, folder), gripper, physics, settings["protocol"])
     base = config_from_dict(ValidationConfig, data["validation"]["config"])   # its noise distributions
-    config = heldout_config(m, seed, base, noise=noise, friction=float(physics.friction[0]))
+    config = heldout_config(m, seed, base, noise=noise, friction=float(settings["physics"]["friction"][0]))
     rates = heldout_lifted(scene, grasps.subset(np.arange(k)), config).mean(axis=1)
     best = np.sort(rates)[::-1]
     return {"name": name, "validated": k, "heldout": np.round(rates, 6).tolist(),
