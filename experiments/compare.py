@@ -36,7 +36,8 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
                 progress=None, gripper: str = "plate", validate: int | None = None,
                 validate_trials: int = 8, validate_max: int | None = None, validate_nominal: str = "gate",
                 eval_perturbations: int | None = None, eval_seed: int | None = None,
-                eval_noise: str = "full", preset: str = "everyday", baseline=None) -> dict:
+                eval_noise: str = "full", preset: str = "everyday", baseline=None,
+                validate_reject: float | None = None) -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
@@ -44,7 +45,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     support : both planners know the table at z = 0 (False: neither does).
     preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has
         none but its pre-grasp opening rule (everyday: width + 20 mm where it clears; paper: open).
-    validate_max, validate_nominal, eval_perturbations, eval_seed, eval_noise : as `run_batch`, for
+    validate_max, validate_nominal, validate_reject, eval_perturbations, eval_seed, eval_noise : as `run_batch`, for
         both planners.
     baseline : an earlier compare's antipodal `summary.json` to join instead of rerunning the
         baseline (it does not depend on the paper planner); refused unless it was run with these
@@ -57,7 +58,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     kw = dict(protocol="table", top=None if sample is None else top, sample=sample, seed=seed, support=support,
               gripper=gripper, validate=validate, validate_trials=validate_trials, validate_max=validate_max,
               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations, eval_seed=eval_seed,
-              eval_noise=eval_noise, preset=preset)
+              eval_noise=eval_noise, preset=preset, validate_reject=validate_reject)
     reused = None if baseline is None else check_baseline(baseline, refs, kw)
     summaries = {p: run_batch(refs, out_dir / p, planner=p, workers=workers, use_ray=use_ray, progress=progress, **kw)
                  for p in PLANNERS if not (p == "antipodal" and reused is not None)}

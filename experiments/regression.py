@@ -44,8 +44,8 @@ def select_top(job, obj, k: int, protocol: str, workers: int = 1, validated: boo
     20 best x 8 perturbed trials, as `opgrasp run` does)."""
     g = job.grasps.subset(np.arange(int(job.grasps.accepted.sum())))
     if validated and VALIDATE:
-        from opgrasp.sim.validate import validate
-        g = g.subset(validate(g, obj, job.gripper, protocol=protocol).order)
+        from opgrasp.sim.validate import reorder, validate
+        g = reorder(g, validate(g, obj, job.gripper, protocol=protocol))
     return g.subset(np.arange(min(k, len(g))))
 
 

@@ -124,7 +124,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    support: bool | None = None, scale: float | None = None, validate: int | None = None,
                    validate_trials: int = 8, validate_max: int | None = None,
                    validate_nominal: str = "gate", eval_perturbations: int | None = None,
-                   eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday") -> dict:
+                   eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
+                   validate_reject: float | None = None) -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
@@ -161,7 +162,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
                               nominal=validate_nominal,
-                              **({} if validate_max is None else {"max_candidates": int(validate_max)}))
+                              **({} if validate_max is None else {"max_candidates": int(validate_max)}),
+                              **({} if validate_reject is None else {"reject_below": float(validate_reject)}))
         out["validate"] = config_to_dict(vc)
     if eval_perturbations:   # held-out evaluation: the simulated head under M fresh perturbations (issue 9)
         from opgrasp.sim.batch import heldout_config
@@ -455,7 +457,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               scale: float | None = None, use_ray=None, progress=None, gripper: str = "plate",
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
               validate_nominal: str = "gate", eval_perturbations: int | None = None,
-              eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday") -> dict:
+              eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
+              validate_reject: float | None = None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -472,7 +475,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     validate : validate the K best grasps of each object under `validate_trials` perturbations and
         simulate in the validated order (sim/validate.py); None: the planner's order; further chunks
         of K up to `validate_max` candidates (None: ValidationConfig's default) while fewer than 10 pass;
-        `validate_nominal` gate / count / off: ValidationConfig.nominal
+        `validate_nominal` gate / count / off: ValidationConfig.nominal; `validate_reject`:
+        ValidationConfig.reject_below (None: its default)
     preset : the paper planner's PlannerConfig: everyday (default) or paper (PlannerConfig.paper())
     eval_perturbations : M; also run the simulated top 10 under M fresh perturbations (the
         validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
@@ -490,7 +494,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
                               support=support, scale=scale, gripper=gripper, validate=validate,
                               validate_trials=validate_trials, validate_max=validate_max,
                               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
-                              eval_seed=eval_seed, eval_noise=eval_noise, preset=preset)
+                              eval_seed=eval_seed, eval_noise=eval_noise, preset=preset,
+                              validate_reject=validate_reject)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:

@@ -37,6 +37,16 @@ def _add_gripper(p) -> None:
     p.add_argument("--gripper", default="plate", help="plate, franka, robotiq-2f85 (assets/grippers) or a JSON path (default plate)")
 
 
+def _share(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"expected a share in [0, 1], got '{text}'")
+    return value
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (a bad value is argparse's one-line error)."""
     try:
@@ -62,6 +72,9 @@ def validation_flags(p, default=None, adaptive: bool = True) -> None:
         p.add_argument("--validate-nominal", choices=("gate", "count", "off"), default="gate",
                        help="trial 1 of N is the unperturbed one: gate = a grasp failing it ranks last (default); "
                             "count = one trial like the others; off = all N perturbed")
+        p.add_argument("--validate-reject", type=_share, metavar="P", default=None,
+                       help="drop validated grasps whose perturbed trials lift less than this share (default: "
+                            "ValidationConfig's reject_below; 0 keeps every grasp)")
     if default:
         p.add_argument("--no-validate", dest="validate", action="store_const", const=None,
                        help="keep the planner's order; no validation trials")
@@ -328,7 +341,9 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
                               threads=getattr(args, "workers", 1),
                               nominal=getattr(args, "validate_nominal", "gate"),
                               **({} if getattr(args, "validate_max", None) is None
-                                 else {"max_candidates": args.validate_max}))
+                                 else {"max_candidates": args.validate_max}),
+                              **({} if getattr(args, "validate_reject", None) is None
+                                 else {"reject_below": args.validate_reject}))
     obj = resolve_object(job.object_info)
     bar = _progress(min(config.top, len(job.grasps)) * config.trials, f"validating ({protocol})")
     try:
@@ -574,7 +589,8 @@ def cmd_batch(args) -> int:
                             progress=bar, gripper=args.gripper, validate=args.validate,
                             validate_trials=args.validate_trials, validate_max=args.validate_max,
                             validate_nominal=args.validate_nominal, eval_perturbations=args.eval_perturbations,
-                            eval_seed=args.eval_seed, eval_noise=args.eval_noise, preset=args.preset)
+                            eval_seed=args.eval_seed, eval_noise=args.eval_noise, preset=args.preset,
+                            validate_reject=args.validate_reject)
     finally:
         bar.close()
     print(summary_table(summary))
@@ -597,6 +613,7 @@ def cmd_compare(args) -> int:
                              support=args.support, use_ray=args.ray, progress=bar, gripper=args.gripper,
                              validate=args.validate, validate_trials=args.validate_trials,
                              validate_max=args.validate_max, validate_nominal=args.validate_nominal,
+                             validate_reject=args.validate_reject,
                              eval_perturbations=args.eval_perturbations, eval_seed=args.eval_seed,
                              eval_noise=args.eval_noise, preset=args.preset, baseline=args.baseline)
     finally:

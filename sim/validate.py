@@ -63,6 +63,14 @@ class ValidationConfig:
     engine: str = "rollout"              # rollout (threaded C++), step (the per-step reference) or
     #                                      warp (one MuJoCo Warp batch, the [gpu] extra; docs/gpu.md)
     threads: int = 1                     # rollout threads (outcomes do not depend on it)
+    # A validated grasp whose perturbed trials (all but the unperturbed trial 0, which this rule never
+    # reads) lift less than this share is dropped from the output, as the planner drops a rejected
+    # candidate; an object never loses its last grasp (the highest perturbed success stays). None: keep all.
+    # 0.7 (5 of 7 perturbed trials at N = 8), chosen on random_urdfs (60 objects, seed 1, at 600 and
+    # 2,400 kg/m^3; 2,668 validated grasps, experiments/reject_study.py): grasps with 4 of 7 lift
+    # unperturbed 66 %, 3 of 7 62 %; with 5 of 7 83 %, 6 of 7 96 %: the bar from which every level
+    # lifts at the success bar (0.75), as the hold test's threshold was chosen.
+    reject_below: float | None = 0.7
 
     def __post_init__(self):
         if int(self.top) < 1 or int(self.trials) < 1:
@@ -89,6 +97,8 @@ class ValidationConfig:
             raise OpgraspError(f"validation threads must be >= 1, got {self.threads}")
         if int(self.seed) < 0:
             raise OpgraspError(f"validation seed must be >= 0, got {self.seed}")
+        if self.reject_below is not None and not 0 <= self.reject_below <= 1:
+            raise OpgraspError(f"validation reject_below must be in [0, 1] (or None), got {self.reject_below}")
 
 
 @dataclass(frozen=True)
@@ -154,6 +164,7 @@ class Validation:
         then the unvalidated rest in their old order
     unperturbed : (K,) outcome names of the unperturbed trial (trial 0), or None where
         `config.nominal` is off
+    rejected : (K,) bool, validated grasps dropped from the output (`config.reject_below`), or None
     """
 
     robust_success: np.ndarray
@@ -165,6 +176,14 @@ class Validation:
     protocol: str
     physics: PhysicsConfig
     unperturbed: tuple | None = None
+    rejected: np.ndarray | None = None
+
+    def kept_order(self) -> np.ndarray:
+        """`order` without the rejected grasps: the output's order."""
+        if self.rejected is None or not self.rejected.any():
+            return self.order
+        drop = np.flatnonzero(self.rejected)
+        return self.order[~np.isin(self.order, drop)]
 
     def outcome_counts(self, k: int) -> dict:
         return {name: int(c) for name, c in zip(OUTCOMES, self.outcomes[k]) if c}
@@ -176,7 +195,8 @@ class Validation:
                 "perturbations": self.perturbations.to_dict(),
                 "pose_error_frame": "gripper", "mass_scale_distribution": "log-uniform",
                 "friction_distribution": "uniform", "candidates_validated": int(len(self.trials)),
-                "trials_total": int(self.trials.sum())}
+                "trials_total": int(self.trials.sum()),
+                "candidates_rejected": 0 if self.rejected is None else int(self.rejected.sum())}
 
 
 def _runner(obj, gripper, physics, protocol, config, progress):
@@ -239,6 +259,29 @@ def passing(codes: np.ndarray, config: ValidationConfig) -> np.ndarray:
     return ok & (codes[:, 0] == LIFTED) if config.nominal == "gate" else ok
 
 
+def perturbed_success(codes: np.ndarray, config: ValidationConfig) -> np.ndarray:
+    """(K,) share of each grasp's perturbed trials that lifted: trial 0 is left out unless
+    `config.nominal` is off (it is the unperturbed trial); NaN where no trial is perturbed."""
+    pert = codes if config.nominal == "off" else codes[:, 1:]
+    if pert.shape[1] == 0:
+        return np.full(len(codes), np.nan)
+    return (pert == LIFTED).mean(axis=1)
+
+
+def rejected_mask(codes: np.ndarray, total: int, config: ValidationConfig) -> np.ndarray | None:
+    """(K,) bool: validated grasps whose perturbed success is below `config.reject_below` (None when
+    the rule is off). Where they are all of the object's `total` grasps, the one with the highest
+    perturbed success stays (the planner's best of those tied), so that an object the planner covers
+    keeps a grasp; trial 0 decides nothing here either."""
+    if config.reject_below is None:
+        return None
+    share = np.nan_to_num(perturbed_success(codes, config), nan=1.0)
+    out = share < config.reject_below - 1e-12
+    if len(out) and out.all() and total == len(out):
+        out[int(np.argmax(share))] = False       # argmax: the first (best planned) of the tied
+    return out
+
+
 def chunk_ends(total: int, config: ValidationConfig) -> list:
     """Validated-candidate counts after each chunk: K, 2K, ... up to max_candidates (at least K)."""
     cap = min(total, max(int(config.top), int(config.max_candidates)))
@@ -285,23 +328,25 @@ def validate(grasps, obj, gripper, config: ValidationConfig | None = None, *, ph
     lifted = counts[:, LIFTED]
     order = validated_order(lifted, grasps.scores, len(grasps), config, codes[:, 0] == LIFTED)
     first = None if config.nominal == "off" else tuple(OUTCOMES[c] for c in codes[:, 0])
-    return Validation(lifted / n, np.full(k, n), counts, order, pert, config, protocol, physics, first)
+    return Validation(lifted / n, np.full(k, n), counts, order, pert, config, protocol, physics, first,
+                      rejected_mask(codes, len(grasps), config))
 
 
 def reorder(grasps, validation: Validation):
-    """The GraspSet in the validated order."""
-    return grasps.subset(validation.order)
+    """The GraspSet in the validated order, without the rejected grasps."""
+    return grasps.subset(validation.kept_order())
 
 
 def annotate_grasp_file(data: dict, validation: Validation) -> dict:
     """A grasp-file dict with its grasps in the validated order, each validated grasp carrying
-    `robust_success`, `trials` and `outcomes`, and a top-level `validation` record."""
+    `robust_success`, `trials` and `outcomes`, and a top-level `validation` record; rejected grasps
+    leave the list and are listed (with the same fields) under `validation.rejected`."""
     rows = data["grasps"]
     if len(rows) != len(validation.order):
         raise OpgraspError("validation does not match the grasp file (different number of grasps); re-validate")
     k = len(validation.trials)
-    new = []
-    for pos, i in enumerate(validation.order):
+
+    def annotated(i):
         row = dict(rows[int(i)])
         row["planned_rank"] = int(i)
         if i < k:
@@ -309,5 +354,8 @@ def annotate_grasp_file(data: dict, validation: Validation) -> dict:
                        trials=int(validation.trials[i]), outcomes=validation.outcome_counts(int(i)))
             if validation.unperturbed is not None:
                 row["unperturbed_outcome"] = validation.unperturbed[int(i)]
-        new.append(row)
-    return {**data, "grasps": new, "validation": validation.to_dict()}
+        return row
+    record = validation.to_dict()
+    if validation.rejected is not None:
+        record["rejected"] = [annotated(i) for i in np.flatnonzero(validation.rejected)]
+    return {**data, "grasps": [annotated(i) for i in validation.kept_order()], "validation": record}

@@ -41,7 +41,7 @@ def grasps(ys, scores, areas=None):
 def bar_validation():
     # the high-score, high-area grasp is the off-centre one
     g = grasps([0.05, 0.0], [0.9, 0.5], areas=[1.25e-3, 0.8e-3])
-    return g, validate(g, BAR, GRIPPER, top=2, trials=8, seed=0)
+    return g, validate(g, BAR, GRIPPER, top=2, trials=8, seed=0, reject_below=None)   # ordering alone
 
 
 def test_perturbation_draws_stay_in_their_ranges_and_have_the_stated_spread():
@@ -83,11 +83,14 @@ def test_validation_reorders_a_high_score_grasp_that_fails_under_perturbation(ba
     assert np.all((v.robust_success >= 0) & (v.robust_success <= 1))
     assert v.trials.tolist() == [8, 8] and v.outcomes.sum(axis=1).tolist() == [8, 8]
     assert v.outcomes.shape == (2, len(OUTCOMES))
+    # with the default reject rule (perturbed trials below 0.7) the slipping grasp leaves the output
+    dropped = validate(g, BAR, GRIPPER, top=2, trials=8, seed=0)
+    assert dropped.rejected.tolist() == [True, False] and reorder(g, dropped).scores.tolist() == [0.5]
 
 
 def test_validation_is_deterministic_for_a_seed_and_the_same_on_both_engines(bar_validation):
     g, v = bar_validation
-    again = validate(g, BAR, GRIPPER, top=2, trials=8, seed=0)
+    again = validate(g, BAR, GRIPPER, top=2, trials=8, seed=0, reject_below=None)
     assert np.array_equal(again.outcomes, v.outcomes) and np.array_equal(again.order, v.order)
     step = validate(g, BAR, GRIPPER, top=2, trials=8, seed=0, engine="step")
     assert np.array_equal(step.outcomes, v.outcomes)

@@ -86,3 +86,41 @@ def test_gate_trial_is_the_evaluation_trial(scene):
     assert nominal[0] == "lifted" and nominal[1] != "lifted"
     assert list(v.unperturbed) == nominal and v.order.tolist() == [0, 1]
     assert validate(g, BAR, GRIPPER, top=2, trials=3, seed=0, nominal="off").unperturbed is None
+
+
+def test_reject_rule_reads_only_the_perturbed_trials_and_keeps_an_objects_last_grasp():
+    from opgrasp.sim.validate import LIFTED, perturbed_success, rejected_mask
+    up, down = LIFTED, LIFTED + 1
+    # trial 0 is the unperturbed one: grasp 0 lifts it but no perturbed trial, grasp 1 the reverse
+    codes = np.array([[up, down, down, down], [down, up, up, up], [up, up, down, down]])
+    gate = ValidationConfig(nominal="gate", reject_below=0.5)
+    assert perturbed_success(codes, gate).tolist() == pytest.approx([0.0, 1.0, 1 / 3])
+    assert perturbed_success(codes, ValidationConfig(nominal="off")).tolist() == pytest.approx([0.25, 0.75, 0.5])
+    assert rejected_mask(codes, 4, gate).tolist() == [True, False, True]
+    assert rejected_mask(codes, 4, ValidationConfig(reject_below=None)) is None
+    # every grasp of the object rejected: the highest perturbed success stays (the best planned of
+    # those tied), whatever trial 0 did
+    few = np.array([[up, down, down, down], [down, up, down, down], [up, down, down, down]])
+    assert rejected_mask(few, 3, gate).tolist() == [True, False, True]
+    none_lift = np.full((2, 4), down)
+    assert rejected_mask(none_lift, 2, gate).tolist() == [False, True]
+    # ... but nothing stays when unvalidated grasps remain
+    assert rejected_mask(none_lift, 3, gate).tolist() == [True, True]
+    with pytest.raises(Exception, match="reject_below"):
+        ValidationConfig(reject_below=1.5)
+
+
+def test_rejected_grasps_leave_the_grasp_list_and_are_recorded(monkeypatch):
+    from opgrasp.sim import validate as vmod
+    g = grasps([0.0, 0.13, 0.002, 0.004])
+    # the 13 cm off-centre grasp slips whatever the draw (see BAR); the others hold
+    v = validate(g, BAR, GRIPPER, top=4, trials=4, seed=0, max_candidates=4, reject_below=0.5)
+    assert v.rejected.tolist() == [False, True, False, False], v.outcomes
+    kept = vmod.reorder(g, v)
+    assert len(kept) == 3 and not np.any(np.isclose(kept.poses[:, 1, 3], 0.13))
+    rows = [{"pose": p.tolist(), "score": float(s)} for p, s in zip(g.poses, g.scores)]
+    data = vmod.annotate_grasp_file({"format": "opgrasp.grasps/1", "grasps": rows}, v)
+    assert len(data["grasps"]) == 3 and data["validation"]["candidates_rejected"] == 1
+    assert [r["planned_rank"] for r in data["validation"]["rejected"]] == [1]
+    off = validate(g, BAR, GRIPPER, top=4, trials=4, seed=0, max_candidates=4, reject_below=0.0)
+    assert not off.rejected.any() and len(vmod.reorder(g, off)) == 4
