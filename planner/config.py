@@ -144,18 +144,35 @@ class PlannerConfig:
     # Acceptance by hold margin (planner/accept.py, issue 9): reject a candidate whose hold margin
     # (the h above, at the object's mass) is below this. None: no such test (the paper). Chosen on
     # 60 random_urdfs objects (seed 1, not the compare's everyday set) at 600 and at 2,400 kg/m^3,
-    # every accepted grasp simulated once (table; experiments/hold_study.py, 18,470 grasps): the
-    # share that lifts is 0.74 for margins in [4, 5) and >= 0.80 in every bin from 5 up (0.35 in
-    # [1, 3)), so 5 is where a grasp's odds reach the validator's 0.75 success bar. Applied only
-    # as measured: with the object's own mass (not a bare cloud's density estimate) and a support
-    # plane (gravity's lever; without one the margin takes the worst direction's and only ranks).
-    min_hold_margin: float | None = 5.0
+    # every accepted grasp simulated once (table; experiments/hold_study.py, 18,470 grasps) as the
+    # margin from which every bin lifts at least the validator's 0.75 success bar: with the area
+    # model's margin 5 ([4, 5): 0.74, [5, 7): 0.81); with the curvature-aware one
+    # (`hold_curvature`, experiments/curv_study.py) 3 ([1, 3): 0.46, [3, 4): 0.77, [4, 5): 0.85).
+    # Applied only as measured: with the object's own mass (not a bare cloud's density estimate)
+    # and a support plane (gravity's lever; without one the margin takes the worst direction's and
+    # only ranks).
+    min_hold_margin: float | None = 3.0
     # Where fewer candidates pass, the best-predicted others (highest margin) stay up to this many
     # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 20, the
     # validator's first chunk (ValidationConfig.top), so the test never shortens what validation
     # gets to choose from. At 10 (the validator's target) the everyday validated top-10 fell from
     # 97.3 to 93.0 % (hammer, dumbbell, phone, rock_cluster: no lifting grasp among 10 weak ones).
     hold_keep: int = 20
+    # Curvature-aware torque radius (planner/patch.py, issue 9): the hold margin's torque term
+    # takes the patch a rigid pad presses on a curved face (where the surface stays within
+    # `patch_depth` of the pad, from the touching normals' shape operator) instead of the
+    # contact band's sqrt(area / pi). False: the area model (the paper preset never uses it).
+    # On by measurement: on the 18,470 random_urdfs grasps above it ranks lifting at ROC AUC 0.878
+    # against the area model's 0.826, and at `min_hold_margin` 3 keeps more grasps that lift more
+    # often than the area model at 5 (experiments/results/accept/README.md).
+    hold_curvature: bool = True
+    # m, conforming depth delta: the pooled AUC is 0.880 / 0.878 / 0.875 / 0.871 / 0.853 at 0.05 /
+    # 0.1 / 0.15 / 0.2 / 0.5 mm (random_urdfs only); 0.1 mm is on the plateau and the best for the
+    # 2,400 kg/m^3 file. Of the order of the simulated pad's 0.25 mm proud contact spheres.
+    patch_depth: float = 0.0001
+    # m, the least torque radius: MuJoCo's torsional friction (sim/config.py: 0.001 m per
+    # contact) gives a point contact mu F 0.001 m, which the disc model's (2/3) mu F R matches at 1.5 mm.
+    patch_min_radius: float = 0.0015
     travel_scale: float = 0.2           # m, translation at which the from-pose reach term has fallen to 1/e
     preferred_approach: tuple = (0.0, 0.0, -1.0)  # object frame; from above, when no --from-pose
     seed: int = 0                        # LMedS subsets
@@ -167,7 +184,8 @@ class PlannerConfig:
         fixed back-offs, the linear centre-of-mass term, the plates always fully open. `backoff=(0.0,)` is the paper's search alone."""
         base = dict(voxel_split_faces=False, opposing_min_depth=None, opposing_fallback_angle=None, offer_criterion=False,
                     support_backoff=False, rank_torque=False,
-                    rank_paper_first=False, pregrasp_margin=None, min_hold_margin=None)
+                    rank_paper_first=False, pregrasp_margin=None, min_hold_margin=None,
+                    hold_curvature=False)
         return cls(**{**base, **changes})
 
     def __post_init__(self):
@@ -197,6 +215,8 @@ class PlannerConfig:
             raise OpgraspError(f"min hold margin must be >= 0 (or None: no hold test), got {self.min_hold_margin}")
         if self.hold_keep < 0:
             raise OpgraspError(f"hold keep must be >= 0, got {self.hold_keep}")
+        if not (self.patch_depth > 0 and self.patch_min_radius >= 0):
+            raise OpgraspError("patch depth must be > 0 m and patch min radius >= 0 m")
         if not 0 <= self.min_contact_area_frac <= 1:
             raise OpgraspError("min contact area fraction must be in [0, 1]")
 

@@ -81,7 +81,9 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     weighed = mass is not None and config.support_plane is not None and config.min_hold_margin is not None
     if mass is None and config.rank_torque:
         mass = estimated_mass(cloud.points, config)
-    hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff)
+    radius = _torque_radius(cands, pts, nrm, gripper, config) if mass is not None and config.hold_curvature else None
+    hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff,
+                                                 radius)
     if weighed:
         cands = hold_filter(cands, hold, config)
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
@@ -122,6 +124,19 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         stats["candidates_hold_kept"] = int((cands.accepted & (hold < config.min_hold_margin)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
                       candidates=cands, stats=stats, index=order, hold=None if hold is None else hold[order])
+
+
+def _torque_radius(cands: Candidates, points, normals, gripper: Gripper, config: PlannerConfig) -> np.ndarray:
+    """(k,) the hold margin's torque radius: the curvature-aware patch (planner/patch.py) for the
+    accepted poses (the only ones the margin is used for: hundreds, not the whole search), the
+    area model's sqrt(area / pi) for the rest."""
+    from opgrasp.planner.patch import pad_shapes, torque_radius
+    radius = np.sqrt(cands.areas.min(axis=1) / np.pi)
+    idx = np.flatnonzero(cands.accepted)
+    if len(idx):
+        shapes = pad_shapes(cands.poses[idx], cands.widths[idx], points, normals, gripper, config)
+        radius[idx] = torque_radius(shapes["curvature"], shapes["extent"], cands.areas[idx], config)
+    return radius
 
 
 @dataclass(frozen=True)

@@ -55,15 +55,17 @@ GRAVITY = 9.81  # m/s^2
 
 
 def hold_margin(poses, areas, center_of_mass, mass: float, gripper: Gripper,
-                config: PlannerConfig = PlannerConfig(), backoff=None) -> np.ndarray:
+                config: PlannerConfig = PlannerConfig(), backoff=None, radius=None) -> np.ndarray:
     """(k,) min(torque margin, pull margin) of (k, 4, 4) poses with (k, 2) pad areas (see above).
 
     backoff : (k,) m, how far each hand was backed off: the contact (and the lever's origin) is
     that far ahead of the pads' centre along the approach.
+    radius : (k,) m, the torque radius R where known (`patch.torque_radius`, `hold_curvature`);
+    else sqrt(area / pi) of the smaller pad.
     """
     weight = mass * GRAVITY
     friction = config.friction * gripper.max_grip_force
-    radius = np.sqrt(areas.min(axis=1) / np.pi)
+    radius = np.sqrt(areas.min(axis=1) / np.pi) if radius is None else np.asarray(radius, dtype=float)
     if backoff is not None:
         poses = poses.copy()
         poses[:, :3, 3] += np.asarray(backoff)[:, None] * poses[:, :3, 2]
