@@ -61,7 +61,8 @@ def object_rows(name: str, obj, stored: list[dict], seed: int = 0) -> tuple[list
     for k, r in enumerate(stored):
         rows.append({**r, "replanned_hold": float(hold[k]), "pad_areas": c.areas[i[k]].tolist(),
                      "curvature": shapes["curvature"][k].tolist(), "extent": shapes["extent"][k].tolist(),
-                     "error": shapes["error"][k].tolist(),
+                     "error": shapes["error"][k].tolist(), "contact": shapes["contact"][k].tolist(),
+                     "com": [float(v) for v in obj.center_of_mass],
                      "count": shapes["count"][k].tolist(), "lever": float(lever[k]),
                      "friction": float(config.friction * gripper.max_grip_force)})
     return rows, check
@@ -85,10 +86,13 @@ def run(spec: str, stored_path: str, out: str, seed: int = 0) -> None:
         json.dump(data, fh)
 
 
-def margins(rows: list[dict], depth: float | None, floor: float = 0.0015, sigmas: float = 0.0) -> np.ndarray:
+def margins(rows: list[dict], depth: float | None, floor: float = 0.0015, sigmas: float = 0.0,
+            contact: bool = False) -> np.ndarray:
     """(n,) the hold margin with the patch's torque radius at conforming depth `depth` (m; None:
     the area model, i.e. the stored margin recomputed), the torque radius' floor `floor` (m) and
-    the curvatures taken `sigmas` standard errors smaller (a variant: 0 is what patch.py does)."""
+    the curvatures taken `sigmas` standard errors smaller (a variant: 0 is what patch.py does);
+    contact: gravity's lever about the line through the pads' contact points (rank.contact_lever)
+    instead of about the closing axis."""
     from opgrasp.planner.config import PlannerConfig
     from opgrasp.planner.patch import torque_radius
     from opgrasp.planner.rank import GRAVITY
@@ -103,6 +107,9 @@ def margins(rows: list[dict], depth: float | None, floor: float = 0.0015, sigmas
     weight = np.array([r["mass"] for r in rows]) * GRAVITY
     friction = np.array([r["friction"] for r in rows])
     lever = np.array([r["lever"] for r in rows])
+    if contact:
+        from opgrasp.planner.rank import contact_lever
+        lever = np.concatenate([contact_lever(np.array([r["contact"]]), r["com"], (0.0, 0.0, 1.0)) for r in rows])
     torque = 2 * (2 / 3) * friction * radius / np.maximum(weight * lever, 1e-12)
     return np.minimum(torque, 2 * friction / np.maximum(weight, 1e-12))
 
