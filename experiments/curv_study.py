@@ -23,9 +23,10 @@ import numpy as np
 
 from opgrasp.experiments.hold_study import keep_mask, read_rows
 
-DEPTHS = (0.0001, 0.0002, 0.0003, 0.0005, 0.00075, 0.001, 0.0015, 0.002, 0.003)   # m, delta swept
+DEPTHS = (0.00005, 0.0001, 0.0002, 0.0003, 0.0005, 0.00075, 0.001, 0.0015, 0.002, 0.003)   # m, delta swept
 THRESHOLDS = (0, 3, 5, 7, 10)
 KEEPS = (10, 20)
+SIGMAS = (0.0, 2.0)   # the curvatures as fitted, and discounted by 2 standard errors (a variant)
 
 
 def object_rows(name: str, obj, stored: list[dict], seed: int = 0) -> tuple[list[dict], dict]:
@@ -57,14 +58,13 @@ def object_rows(name: str, obj, stored: list[dict], seed: int = 0) -> tuple[list
     poses = c.poses[i].copy()
     poses[:, :3, 3] += c.backoff[i][:, None] * poses[:, :3, 2]
     lever = gravity_lever(poses, obj.center_of_mass, (0.0, 0.0, 1.0))
+    g = lambda a, d: np.round(np.asarray(a, dtype=float), d).tolist()   # compact: 0.01 /m, 10 um, 1 um
     rows = []
     for k, r in enumerate(stored):
-        rows.append({**r, "replanned_hold": float(hold[k]), "pad_areas": c.areas[i[k]].tolist(),
-                     "curvature": shapes["curvature"][k].tolist(), "extent": shapes["extent"][k].tolist(),
-                     "error": shapes["error"][k].tolist(), "contact": shapes["contact"][k].tolist(),
-                     "com": [float(v) for v in obj.center_of_mass],
-                     "count": shapes["count"][k].tolist(), "lever": float(lever[k]),
-                     "friction": float(config.friction * gripper.max_grip_force)})
+        rows.append({"object": name, "rank": r["rank"], "pad_areas": g(c.areas[i[k]], 8),
+                     "curvature": g(shapes["curvature"][k], 2), "extent": g(shapes["extent"][k], 5),
+                     "error": g(shapes["error"][k], 2), "count": shapes["count"][k].astype(int).tolist(),
+                     "lever": g(lever[k], 6), "friction": float(config.friction * gripper.max_grip_force)})
     return rows, check
 
 
@@ -86,13 +86,19 @@ def run(spec: str, stored_path: str, out: str, seed: int = 0) -> None:
         json.dump(data, fh)
 
 
-def margins(rows: list[dict], depth: float | None, floor: float = 0.0015, sigmas: float = 0.0,
-            contact: bool = False) -> np.ndarray:
+def read_joined(path: str) -> list[dict]:
+    """A file `run` wrote (the patch's inputs per grasp) joined with the stored hold_study rows it
+    names (outcomes, masses), by object and rank."""
+    with gzip.open(path, "rt") as fh:
+        data = json.load(fh)
+    stored = {(r["object"], r["rank"]): r for r in read_rows(data["stored"])}
+    return [{**stored[(r["object"], r["rank"])], **r} for r in data["rows"]]
+
+
+def margins(rows: list[dict], depth: float | None, floor: float = 0.0015, sigmas: float = 0.0) -> np.ndarray:
     """(n,) the hold margin with the patch's torque radius at conforming depth `depth` (m; None:
     the area model, i.e. the stored margin recomputed), the torque radius' floor `floor` (m) and
-    the curvatures taken `sigmas` standard errors smaller (a variant: 0 is what patch.py does);
-    contact: gravity's lever about the line through the pads' contact points (rank.contact_lever)
-    instead of about the closing axis."""
+    the curvatures taken `sigmas` standard errors smaller (a variant: 0 is what patch.py does)."""
     from opgrasp.planner.config import PlannerConfig
     from opgrasp.planner.patch import torque_radius
     from opgrasp.planner.rank import GRAVITY
@@ -107,9 +113,6 @@ def margins(rows: list[dict], depth: float | None, floor: float = 0.0015, sigmas
     weight = np.array([r["mass"] for r in rows]) * GRAVITY
     friction = np.array([r["friction"] for r in rows])
     lever = np.array([r["lever"] for r in rows])
-    if contact:
-        from opgrasp.planner.rank import contact_lever
-        lever = np.concatenate([contact_lever(np.array([r["contact"]]), r["com"], (0.0, 0.0, 1.0)) for r in rows])
     torque = 2 * (2 / 3) * friction * radius / np.maximum(weight * lever, 1e-12)
     return np.minimum(torque, 2 * friction / np.maximum(weight, 1e-12))
 
@@ -143,13 +146,14 @@ def score(rows: list[dict], hold: np.ndarray, threshold: float, keep: int) -> di
 def sweep(paths: list[str], depths=DEPTHS) -> list[dict]:
     out = []
     for path in paths:
-        rows = read_rows(path)
+        rows = read_joined(path)
         ok = np.array([r["success"] for r in rows])
-        for depth in (None, *depths):
-            hold = margins(rows, depth)
+        for depth, sigmas in [(None, 0.0)] + [(d, s) for s in SIGMAS for d in depths]:
+            hold = margins(rows, depth, sigmas=sigmas)
             for keep in KEEPS:
                 for t in THRESHOLDS:
-                    out.append({"file": path, "depth": depth, "auc": auc(hold, ok), **score(rows, hold, t, keep)})
+                    out.append({"file": path, "depth": depth, "sigmas": sigmas, "auc": auc(hold, ok),
+                                **score(rows, hold, t, keep)})
     return out
 
 
@@ -164,11 +168,11 @@ def main(argv=None) -> int:
         res = sweep(a.sweep)
         for r in res:
             d = "area" if r["depth"] is None else f"{1000 * r['depth']:.2f}mm"
-            print(f"{r['file']} delta {d:>7} auc {r['auc']:.3f} keep {r['keep']:2d} t {r['threshold']:3g}: "
+            print(f"{r['file']} delta {d:>7} sig {r['sigmas']:g} auc {r['auc']:.3f} keep {r['keep']:2d} t {r['threshold']:3g}: "
                   f"grasps {r['grasps']:5d} mean {100 * r['mean']:.1f} pooled {100 * r['pooled']:.1f}")
         if a.out:
             with open(a.out, "w") as fh:
-                json.dump(res, fh, indent=1)
+                json.dump(res, fh)
         return 0
     run(a.spec[0], a.spec[1], a.out, a.seed)
     return 0

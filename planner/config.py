@@ -173,10 +173,6 @@ class PlannerConfig:
     # m, the least torque radius: MuJoCo's torsional friction (sim/config.py: 0.001 m per
     # contact) gives a point contact mu F 0.001 m, which the disc model's (2/3) mu F R matches at 1.5 mm.
     patch_min_radius: float = 0.0015
-    # Where a pad bears on a convex face (planner/patch.py: the point whose normal meets the pad's)
-    # is sought only along directions whose curvature exceeds this many standard errors of its
-    # fit: 2, a one-sided 98 % test that the face curves at all (a flat face's fit reads 1-2 /m).
-    patch_sigmas: float = 2.0
     travel_scale: float = 0.2           # m, translation at which the from-pose reach term has fallen to 1/e
     preferred_approach: tuple = (0.0, 0.0, -1.0)  # object frame; from above, when no --from-pose
     seed: int = 0                        # LMedS subsets

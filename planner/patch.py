@@ -48,8 +48,7 @@ def pad_shapes(poses, widths, points, normals, gripper: Gripper, config: Planner
     """Per pad of each (k, 4, 4) pose (pads at its centre -/+ widths / 2 along x, as contact.py):
     curvature (k, 2, 2) principal curvatures (1/m, ascending), extent (k, 2, 2) the touched
     points' half-extent (m, 2 sigma) along each principal direction, error (k, 2, 2) the
-    curvatures' standard errors (from the fit's residuals), count (k, 2) touching points,
-    contact (k, 2, 3) where each pad bears (object frame; the touched centroid without a fit).
+    curvatures' standard errors (from the fit's residuals), count (k, 2) touching points.
     Pads with fewer than MIN_POINTS points get NaN curvature."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
     k = len(poses)
@@ -72,8 +71,8 @@ def pad_shapes(poses, widths, points, normals, gripper: Gripper, config: Planner
     n_pads = 2 * k
     count = np.bincount(pad, minlength=n_pads).astype(float)
     safe = np.maximum(count, 1)[:, None]
-    q_mean, t_mean = _sums(pad, q, n_pads) / safe, _sums(pad, t, n_pads) / safe
-    q, t = q - q_mean[pad], t - t_mean[pad]                    # centred per pad
+    q = q - (_sums(pad, q, n_pads) / safe)[pad]                # centred per pad
+    t = t - (_sums(pad, t, n_pads) / safe)[pad]
     cov = _sums(pad, (q[:, :, None] * q[:, None, :]).reshape(-1, 4), n_pads).reshape(-1, 2, 2)
     cross = _sums(pad, (q[:, :, None] * t[:, None, :]).reshape(-1, 4), n_pads).reshape(-1, 2, 2)
     ok = (count >= MIN_POINTS) & (np.linalg.det(cov) > 1e-18)
@@ -85,25 +84,14 @@ def pad_shapes(poses, widths, points, normals, gripper: Gripper, config: Planner
     # Residual variance per normal component (3 parameters per component fitted).
     noise = np.bincount(pad, weights=(resid ** 2).sum(axis=1), minlength=n_pads) / (2 * np.maximum(count - 3, 1))
     curv, ext, err = (np.full((n_pads, 2), np.nan) for _ in range(3))
-    spot = q_mean.copy()                                       # where the pad bears, in-pad
     if ok.any():
         kappa, vec = np.linalg.eigh(shape[ok])
         curv[ok] = kappa
         spread = np.einsum("pai,pab,pbi->pi", vec, cov[ok], vec)       # sum of squares along each direction
         ext[ok] = 2 * np.sqrt(np.maximum(spread, 0) / count[ok][:, None])
         err[ok] = np.sqrt(noise[ok][:, None] / np.maximum(spread, 1e-18))   # a slope's standard error
-        # A convex face bears where its normal meets the pad's (n_t = 0: q = mean - S^-1 mean(n_t)),
-        # along each principal direction convex beyond `patch_sigmas` standard errors, within the
-        # touched extent; elsewhere at the touched centroid.
-        tilt = np.einsum("pai,pa->pi", vec, t_mean[ok])
-        curved = kappa > config.patch_sigmas * err[ok]          # a flat direction's curvature is noise
-        shift = np.where(curved, -tilt / np.where(curved, kappa, 1.0), 0.0)
-        shift = np.clip(shift, -ext[ok], ext[ok])
-        spot[ok] += np.einsum("pai,pi->pa", vec, shift)
-    contact = centers + spot[:, :1] * y2 + spot[:, 1:] * z2
     back = lambda a: a.reshape(2, k, *a.shape[1:]).swapaxes(0, 1)
-    return {"curvature": back(curv), "extent": back(ext), "error": back(err), "count": back(count),
-            "contact": back(contact)}
+    return {"curvature": back(curv), "extent": back(ext), "error": back(err), "count": back(count)}
 
 
 def _sums(index, values, n) -> np.ndarray:

@@ -90,16 +90,6 @@ def gravity_lever(poses, center_of_mass, up) -> np.ndarray:
     return np.abs(np.einsum("ij,ij->i", np.cross(offset, up), poses[:, :3, 0]))
 
 
-def contact_lever(contacts, center_of_mass, up) -> np.ndarray:
-    """(k,) m, lever of gravity (along -up) about the line through each grasp's two (k, 2, 3)
-    contact points (planner/patch.py: where the pads bear), about which a pinched object turns."""
-    c0 = contacts[:, 0]
-    axis = contacts[:, 1] - c0
-    axis = axis / np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
-    up = np.asarray(up, dtype=float) / np.linalg.norm(up)
-    return np.abs(np.einsum("ij,ij->i", np.cross(np.asarray(center_of_mass, dtype=float) - c0, up), axis))
-
-
 def score_grasps(poses, areas, center_of_mass, gripper: Gripper, config: PlannerConfig = PlannerConfig(),
                  from_pose=None, mass: float | None = None, backoff=None, hold=None) -> np.ndarray:
     """(k,) scores in [0, 1] for (k, 4, 4) poses with (k, 2) pad areas.
