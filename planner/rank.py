@@ -8,7 +8,9 @@ makes a lifted grasp fail, h / (h + hold_scale) with h = min(torque margin, pull
   "Practical force-motion models for sliding manipulation", IJRR 1996), against the weight's
   torque m g d. d is gravity's lever about the closing axis when the support plane is known
   (gravity along -its normal: the object is lifted as it rests), else the centre of mass's
-  distance from the closing axis (the lever for the worst direction of gravity). Held out by
+  distance from the closing axis (the lever for the worst direction of gravity). With
+  `hold_curvature` R is instead the patch a rigid pad presses on a curved face (planner/patch.py;
+  the pipeline passes it as `radius`). Held out by
   object in the criterion study's 30-70 % regimes this term ranks lift success at AUC 0.76-0.93
   with gravity's lever against 0.50-0.76 with the distance (experiments/results/study/study.md);
 - pull margin: the pads' friction along them, 2 mu F, against the weight m g.
