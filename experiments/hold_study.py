@@ -37,8 +37,10 @@ def object_rows(name: str, obj, seed: int = 0) -> list[dict]:
     from opgrasp.sim import resolve, simulate
 
     gripper = load_gripper("plate")
+    # The area model's margin (`hold_curvature` off), as the stored rows were made; curv_study.py
+    # adds the curvature-aware patch to them.
     config = dataclasses.replace(planner_config("paper", seed=seed, support=True, preset="everyday"),
-                                 min_hold_margin=None)
+                                 min_hold_margin=None, hold_curvature=False)
     sampling = SamplingConfig(points_count=obj.points_count or SamplingConfig().points_count)
     job = plan(obj, gripper=gripper, config=config, sampling=sampling, seed=seed)
     res, g = job.result, job.grasps
