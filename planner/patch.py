@@ -52,23 +52,36 @@ def pad_shapes(poses, widths, points, normals, gripper: Gripper, config: Planner
     Pads with fewer than MIN_POINTS points get NaN curvature."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
     k = len(poses)
-    x, y, z = poses[:, :3, 0], poses[:, :3, 1], poses[:, :3, 2]
-    sign = np.repeat([-1.0, 1.0], k)                          # pad p = side * k + pose
-    centers = np.tile(poses[:, :3, 3], (2, 1)) + (sign * np.tile(np.asarray(widths) / 2, 2))[:, None] * np.tile(x, (2, 1))
-    x2, y2, z2 = np.tile(x, (2, 1)), np.tile(y, (2, 1)), np.tile(z, (2, 1))
+    pad, q, t = _touching(poses, np.asarray(widths, dtype=float), points, normals, gripper, config, tree)
+    curv, ext, err, count = _fit(pad, q, t, 2 * k)
+    back = lambda a: a.reshape(2, k, *a.shape[1:]).swapaxes(0, 1)
+    return {"curvature": back(curv), "extent": back(ext), "error": back(err), "count": back(count)}
+
+
+def _touching(poses, widths, points, normals, gripper: Gripper, config: PlannerConfig, tree):
+    """Every (pad, point) pair where the point touches the pad (contact.py's definition at the
+    pose's own rotation): pad index p = side * k + pose, the point's in-pad coordinates q (y, z)
+    and its normal's in-pad components t, (m, 2) each."""
+    k = len(poses)
+    sign = np.repeat([-1.0, 1.0], k)
+    x, y, z = (np.tile(poses[:, :3, i], (2, 1)) for i in range(3))
+    centers = np.tile(poses[:, :3, 3], (2, 1)) + (sign * np.tile(widths / 2, 2))[:, None] * x
     tree = cKDTree(points) if tree is None else tree
     pad, j = ball_pairs(tree, centers, _query_radius(gripper, config))
-    rel = points[j] - centers[pad]
-    nrm = normals[j]
-    u = np.einsum("ij,ij->i", rel, y2[pad])
-    v = np.einsum("ij,ij->i", rel, z2[pad])
-    touch = ((np.abs(np.einsum("ij,ij->i", rel, x2[pad])) <= config.contact_tolerance)
-             & (sign[pad] * np.einsum("ij,ij->i", nrm, x2[pad]) >= config.facing_cos)
+    rel, nrm = points[j] - centers[pad], normals[j]
+    dot = lambda a, b: np.einsum("ij,ij->i", a, b)
+    u, v = dot(rel, y[pad]), dot(rel, z[pad])
+    touch = ((np.abs(dot(rel, x[pad])) <= config.contact_tolerance) & (sign[pad] * dot(nrm, x[pad]) >= config.facing_cos)
              & (np.abs(u) <= gripper.finger_width / 2) & (np.abs(v) <= gripper.finger_length / 2))
-    pad, u, v, nrm = pad[touch], u[touch], v[touch], nrm[touch]
-    q = np.stack([u, v], axis=1)                               # in-pad coordinates
-    t = np.stack([np.einsum("ij,ij->i", nrm, y2[pad]), np.einsum("ij,ij->i", nrm, z2[pad])], axis=1)
-    n_pads = 2 * k
+    pad, nrm = pad[touch], nrm[touch]
+    q = np.stack([u[touch], v[touch]], axis=1)
+    t = np.stack([dot(nrm, y[pad]), dot(nrm, z[pad])], axis=1)
+    return pad, q, t
+
+
+def _fit(pad, q, t, n_pads: int):
+    """Per pad the least-squares fit t = S q + b (S symmetrised): principal curvatures, extents,
+    standard errors (n_pads, 2) and counts (n_pads,)."""
     count = np.bincount(pad, minlength=n_pads).astype(float)
     safe = np.maximum(count, 1)[:, None]
     q = q - (_sums(pad, q, n_pads) / safe)[pad]                # centred per pad
@@ -79,19 +92,17 @@ def pad_shapes(poses, widths, points, normals, gripper: Gripper, config: Planner
     # t = S q  ->  cross = cov S^T, so S^T = cov^-1 cross; the shape operator is symmetric.
     st = np.zeros((n_pads, 2, 2))
     st[ok] = np.linalg.solve(cov[ok], cross[ok])
-    shape = (st + st.transpose(0, 2, 1)) / 2
     resid = t - np.einsum("ia,iab->ib", q, st[pad])
     # Residual variance per normal component (3 parameters per component fitted).
     noise = np.bincount(pad, weights=(resid ** 2).sum(axis=1), minlength=n_pads) / (2 * np.maximum(count - 3, 1))
     curv, ext, err = (np.full((n_pads, 2), np.nan) for _ in range(3))
     if ok.any():
-        kappa, vec = np.linalg.eigh(shape[ok])
+        kappa, vec = np.linalg.eigh((st[ok] + st[ok].transpose(0, 2, 1)) / 2)
         curv[ok] = kappa
         spread = np.einsum("pai,pab,pbi->pi", vec, cov[ok], vec)       # sum of squares along each direction
         ext[ok] = 2 * np.sqrt(np.maximum(spread, 0) / count[ok][:, None])
         err[ok] = np.sqrt(noise[ok][:, None] / np.maximum(spread, 1e-18))   # a slope's standard error
-    back = lambda a: a.reshape(2, k, *a.shape[1:]).swapaxes(0, 1)
-    return {"curvature": back(curv), "extent": back(ext), "error": back(err), "count": back(count)}
+    return curv, ext, err, count
 
 
 def _sums(index, values, n) -> np.ndarray:

@@ -114,3 +114,19 @@ def test_the_switch_lowers_a_spheres_margin_only():
     h_on, h_off = on.hold[a], off.hold[b]
     torque = h_off < h_off.max() - 1e-9                      # where the pull margin does not bind
     assert np.all(h_on <= h_off + 1e-12) and torque.sum() > 10 and np.median(h_on[torque] / h_off[torque]) < 0.5
+
+
+def test_curv_study_scores_known_rows():
+    from opgrasp.experiments.curv_study import auc, margins, score
+    assert auc(np.array([0.1, 0.4, 0.35, 0.8]), np.array([False, True, False, True])) == 1.0
+    assert auc(np.array([1.0, 1.0]), np.array([True, False])) == 0.5
+    # one grasp on a flat pad pair and one on a 30 mm ball: 1 kg, 1 N of friction, a 10 mm lever
+    flat = {"curvature": [[0.0, 0.0]] * 2, "extent": [[0.01, 0.01]] * 2, "error": [[0.1, 0.1]] * 2}
+    ball = {"curvature": [[1 / R, 1 / R]] * 2, "extent": [[0.01, 0.01]] * 2, "error": [[0.1, 0.1]] * 2}
+    rows = [{"object": "a", "mass": 1.0, "friction": 1.0, "lever": 0.01, "pad_areas": [np.pi * 1e-4] * 2,
+             "success": ok, **shape} for ok, shape in ((True, flat), (False, ball))]
+    area = 2 * (2 / 3) * 1.0 * 0.01 / (9.81 * 0.01)          # R = 10 mm from the area
+    assert margins(rows, None) == pytest.approx([area, area])
+    h = margins(rows, 1e-4)
+    assert h[0] == pytest.approx(area) and h[1] == pytest.approx(area * np.sqrt(2e-4 * R) / 0.01, rel=0.02)
+    assert score(rows, h, threshold=area / 2, keep=1)["mean"] == 1.0   # only the flat grasp passes
