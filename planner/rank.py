@@ -8,7 +8,9 @@ makes a lifted grasp fail, h / (h + hold_scale) with h = min(torque margin, pull
   "Practical force-motion models for sliding manipulation", IJRR 1996), against the weight's
   torque m g d. d is gravity's lever about the closing axis when the support plane is known
   (gravity along -its normal: the object is lifted as it rests), else the centre of mass's
-  distance from the closing axis (the lever for the worst direction of gravity). Held out by
+  distance from the closing axis (the lever for the worst direction of gravity). With
+  `hold_curvature` R is instead the patch a rigid pad presses on a curved face (planner/patch.py;
+  the pipeline passes it as `radius`). Held out by
   object in the criterion study's 30-70 % regimes this term ranks lift success at AUC 0.76-0.93
   with gravity's lever against 0.50-0.76 with the distance (experiments/results/study/study.md);
 - pull margin: the pads' friction along them, 2 mu F, against the weight m g.
@@ -55,15 +57,17 @@ GRAVITY = 9.81  # m/s^2
 
 
 def hold_margin(poses, areas, center_of_mass, mass: float, gripper: Gripper,
-                config: PlannerConfig = PlannerConfig(), backoff=None) -> np.ndarray:
+                config: PlannerConfig = PlannerConfig(), backoff=None, radius=None) -> np.ndarray:
     """(k,) min(torque margin, pull margin) of (k, 4, 4) poses with (k, 2) pad areas (see above).
 
     backoff : (k,) m, how far each hand was backed off: the contact (and the lever's origin) is
     that far ahead of the pads' centre along the approach.
+    radius : (k,) m, the torque radius R where known (`patch.torque_radius`, `hold_curvature`);
+    else sqrt(area / pi) of the smaller pad.
     """
     weight = mass * GRAVITY
     friction = config.friction * gripper.max_grip_force
-    radius = np.sqrt(areas.min(axis=1) / np.pi)
+    radius = np.sqrt(areas.min(axis=1) / np.pi) if radius is None else np.asarray(radius, dtype=float)
     if backoff is not None:
         poses = poses.copy()
         poses[:, :3, 3] += np.asarray(backoff)[:, None] * poses[:, :3, 2]
