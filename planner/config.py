@@ -147,11 +147,12 @@ class PlannerConfig:
     # every accepted grasp simulated once (table; experiments/hold_study.py, 18,470 grasps) as the
     # margin from which every bin lifts at least the validator's 0.75 success bar: with the area
     # model's margin 5 ([4, 5): 0.74, [5, 7): 0.81); with the curvature-aware one
-    # (`hold_curvature`, experiments/curv_study.py) 3 ([1, 3): 0.46, [3, 4): 0.77, [4, 5): 0.85).
+    # (`hold_curvature`, experiments/curv_study.py) 3 ([1, 3): 0.46, [3, 4): 0.77, [4, 5): 0.85):
+    # set 3 with `hold_curvature` on.
     # Applied only as measured: with the object's own mass (not a bare cloud's density estimate)
     # and a support plane (gravity's lever; without one the margin takes the worst direction's and
     # only ranks).
-    min_hold_margin: float | None = 3.0
+    min_hold_margin: float | None = 5.0
     # Where fewer candidates pass, the best-predicted others (highest margin) stay up to this many
     # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 20, the
     # validator's first chunk (ValidationConfig.top), so the test never shortens what validation
@@ -162,10 +163,14 @@ class PlannerConfig:
     # takes the patch a rigid pad presses on a curved face (where the surface stays within
     # `patch_depth` of the pad, from the touching normals' shape operator) instead of the
     # contact band's sqrt(area / pi). False: the area model (the paper preset never uses it).
-    # On by measurement: on the 18,470 random_urdfs grasps above it ranks lifting at ROC AUC 0.878
-    # against the area model's 0.826, and at `min_hold_margin` 3 keeps more grasps that lift more
-    # often than the area model at 5 (experiments/results/accept/README.md).
-    hold_curvature: bool = True
+    # Measured (experiments/results/accept/README.md): on the 18,470 random_urdfs grasps above it
+    # ranks lifting at ROC AUC 0.878 against the area model's 0.826, and at `min_hold_margin` 3
+    # keeps more grasps that lift more often than the area model at 5; on the everyday set, which
+    # scores it, it changes nothing measurable (accepted grasps 82.3 / 95.2 % against 82.7 / 95.3 %,
+    # top-10 95.0 against 95.3 %). Off by default: the failures its threshold was chosen on are
+    # mostly MuJoCo's friction creep (experiments/creep_check.py: with noslip every pebble grasp
+    # lifts), so the threshold is to be chosen again once the simulator's creep is settled.
+    hold_curvature: bool = False
     # m, conforming depth delta: the pooled AUC is 0.880 / 0.878 / 0.875 / 0.871 / 0.853 at 0.05 /
     # 0.1 / 0.15 / 0.2 / 0.5 mm (random_urdfs only); 0.1 mm is on the plateau and the best for the
     # 2,400 kg/m^3 file. Of the order of the simulated pad's 0.25 mm proud contact spheres.
