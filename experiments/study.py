@@ -82,6 +82,8 @@ class StudyConfig:
     replay_objects: int = 6                    # friction reversals replayed: the objects with the most of them
     replay_trials: int = 40                    # ... and up to this many of each one's reversal trials
     replay_noslip: int = 3                     # noslip iterations of the stricter-friction control (MuJoCo notes §1)
+    noslip_iterations: int = 0                 # the physics of every trial (0: the simulator's default; 3 removes
+    #                                            MuJoCo's friction creep, experiments/creep_check.py)
     seed: int = 0
 
     @staticmethod
@@ -380,11 +382,12 @@ def _run_task(task):
     return key, [trial_result(scene, p)["outcome"] for p in poses]
 
 
-def _physics(regime: dict, obj, gripper):
+def _physics(regime: dict, obj, gripper, noslip: int = 0):
     from opgrasp.sim.config import PhysicsConfig, resolve
     base = PhysicsConfig()
     return resolve(dataclasses.replace(base, friction=(regime["friction"], *base.friction[1:]),
-                                       grip_force=regime["grip_force"], density=obj.density * regime["mass_scale"]),
+                                       grip_force=regime["grip_force"], density=obj.density * regime["mass_scale"],
+                                       noslip_iterations=int(noslip)),
                    gripper)
 
 
@@ -395,8 +398,8 @@ def simulate_all(objects: list[dict], regimes: list[dict], cfg: StudyConfig, wor
     for o in objects:
         poses = trial_poses(o, cfg)
         for r in regimes:
-            tasks.append(((o["object"], r["name"]), o["obj"], o["gripper"], _physics(r, o["obj"], o["gripper"]),
-                          cfg.protocol, poses))
+            physics = _physics(r, o["obj"], o["gripper"], cfg.noslip_iterations)
+            tasks.append(((o["object"], r["name"]), o["obj"], o["gripper"], physics, cfg.protocol, poses))
     out = {}
     if workers <= 1:
         for t in tasks:

@@ -115,3 +115,14 @@ def test_logistic_fit_weights_the_informative_column():
     y = x[:, 0] + 0.3 * rng.normal(size=400) > 0          # column 0 decides, column 1 is noise
     _, _, w = fit_logistic(x, y)
     assert w[1] > 1.0 and abs(w[2]) < 0.3 * w[1]
+
+
+def test_regime_physics_carries_the_regime_and_the_studys_noslip():
+    from opgrasp.experiments.study import _physics
+    from opgrasp.planner.objects import load_builtin
+    obj = load_builtin("box")
+    regime = {"friction": 0.3, "grip_force": 5.0, "mass_scale": 3.0}
+    p = _physics(regime, obj, GRIPPER)
+    assert p.friction[0] == 0.3 and p.grip_force == 5.0 and p.noslip_iterations == 0
+    assert p.density == pytest.approx(3.0 * obj.density)
+    assert _physics(regime, obj, GRIPPER, noslip=3).noslip_iterations == 3
