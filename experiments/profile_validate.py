@@ -50,7 +50,8 @@ def hulls(m) -> list[dict]:
 
 def rollout_timers(scene, poses, mu, mass) -> dict:
     """One-thread rollout of every trial; MuJoCo's timers per step and process CPU per step."""
-    from opgrasp.sim.rollout import mj_rollout, prepare_trial, start_pose
+    from mujoco import rollout as mj_rollout
+    from opgrasp.sim.rollout import prepare_trial, start_pose
     q = start_pose(scene)
     trials = [prepare_trial(scene, p, f, float(s), scene.data, q) for p, f, s in zip(poses, mu, mass)]
     d = mujoco.MjData(scene.model)

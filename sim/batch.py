@@ -196,7 +196,8 @@ def perturbed_outcomes(scene, grasps, config) -> np.ndarray:
     pert = draw_perturbations(config)
     flat = perturbed_poses(np.asarray(grasps.poses, float), pert).reshape(k * m, 4, 4)
     res = run_trials(scene, flat, friction=np.tile(pert.friction, k), mass_scale=np.tile(pert.mass_scale, k),
-                     openings=np.repeat(np.asarray(grasps.openings, float), m), threads=config.threads)
+                     openings=np.repeat(np.asarray(grasps.openings, float), m), threads=config.threads,
+                     early_stop=True)     # outcomes only: trials failed by the squeeze's end stop there
     return np.array([r["outcome"] for r in res]).reshape(k, m)
 
 

@@ -1,4 +1,4 @@
-"""Many trials of one object as threaded C++ rollouts (`mujoco.rollout`), no Python loop per step.
+"""Many trials of one object as threaded C++ batches (`mujoco.batch`), no Python loop per step.
 
 The same protocols as `trial.run_trial` (the per-step reference), written as open-loop control
 sequences: every phase has a constant command, so a trial is a (nstep, ncontrol) array fixed in
@@ -23,8 +23,14 @@ object's centre of mass cancels it until the hold (the hand and pads are gravity
 the object is the only body that feels it). Pulls are applied forces too (`xfrc_applied`).
 
 Divergence: non-finite state or time that stops advancing marks a trial `unstable`, as in the
-reference. Per-trial MuJoCo warning counters are not visible through rollout (they live in the
-per-thread MjData); a warning that does not end in a non-finite state is missed here.
+reference (a batch simulation whose MuJoCo warning counters rise stops stepping and repeats its
+last state, so its time stops advancing).
+
+Engine (issue 12, round 5): `mujoco.batch.Batch` instead of `mujoco.rollout`: the same steps (the
+same states and sensors, bit for bit: bench_validate's `same_outcomes`), but a simulation's state
+row keeps its warm start between calls, so a trial can be stepped in segments and the trials
+whose outcome the first segment already fixes left out of the rest (`run_trials(early_stop=True)`,
+what validation runs).
 """
 from __future__ import annotations
 
@@ -33,7 +39,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from mujoco import rollout as mj_rollout
+from mujoco import batch as mj_batch
 
 from .config import PhysicsConfig
 from .outcome import classify
@@ -46,6 +52,8 @@ _FOUND = int(mujoco.mjtConDataField.mjCONDATA_FOUND)
 _NORMAL = int(mujoco.mjtConDataField.mjCONDATA_NORMAL)
 _MINDIST = 1            # contact sensor reduce="mindist"
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_ROW = mujoco.mjtState.mjSTATE_INTEGRATION   # a batch simulation's state row (warm start included)
+_RECORD = (_STATE, "sensordata")
 # Sensor layout (added in this order; each a slice of sensordata).
 _SENSORS = (("pad_neg", 1), ("pad_pos", 1), ("palm", 1), ("hand_table", 1),
             ("block", _BLOCK_SLOTS * 4), ("hand_pos", 3), ("obj_pos", 3), ("obj_quat", 4))
@@ -162,20 +170,24 @@ def _initial(scene: Scene, model, data, pose, obj_q, opening=None):
     mujoco.mj_forward(model, data)
     state = np.empty(mujoco.mj_stateSize(model, _STATE))
     mujoco.mj_getState(model, data, state, _STATE)
-    return hand_rot, state, data.sensordata.copy()
+    data.qacc_warmstart[:] = 0.0              # as mujoco.rollout's zero initial_warmstart
+    row = np.empty(mujoco.mj_stateSize(model, _ROW))
+    mujoco.mj_getState(model, data, row, _ROW)
+    return hand_rot, state, data.sensordata.copy(), row
 
 
-def _record(scene: Scene, states, sens, start_sens, start_state, sample_ends, hand_rot, mass_com,
+def _record(scene: Scene, parts, start_sens, start_state, sample_ends, hand_rot, mass_com,
             table: bool) -> TrialRecord:
-    """A `TrialRecord` from one rollout's per-step state and sensor arrays, sampled at the steps
-    where `run_trial` samples."""
+    """A `TrialRecord` from one trial's per-step state and sensor rows (`parts`, see `_gather`),
+    sampled at the steps where `run_trial` samples."""
     idx = np.array([e - 1 for e, _ in sample_ends])
     phase = np.concatenate([[START], [ph for _, ph in sample_ends]]).astype(np.int8)
     nq = scene.model.nq
-    st = np.vstack([start_state[None], states[idx]])
-    se = np.vstack([start_sens[None], sens[idx]])
+    states, sens = _gather(parts, idx)
+    st = np.vstack([start_state[None], states])
+    se = np.vstack([start_sens[None], sens])
     # the poses the sample's forward pass saw: the state one step before it (the START sample's own)
-    seen = np.vstack([start_state[None, 1:1 + nq], states[np.maximum(idx - 1, 0), 1:1 + nq]])
+    seen = np.vstack([start_state[None, 1:1 + nq], _gather(parts, np.maximum(idx - 1, 0), sens=False)[0][:, 1:1 + nq]])
     seen[1:][idx < 1] = start_state[1:1 + nq]
     frames = poses_from_qpos(scene, seen, hand_rot)
     return record_from_samples(scene, st[:, 0], st[:, 1:1 + nq], se, phase, hand_rot, mass_com, table, frames)
@@ -240,6 +252,7 @@ class PreparedTrial:
     ctrl: np.ndarray
     force: np.ndarray | None
     sample_ends: list
+    row0: np.ndarray            # the initial state as a batch row (mjSTATE_INTEGRATION, zero warm start)
 
 
 def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, opening=None,
@@ -250,9 +263,9 @@ def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, 
     copy (0.5 ms, half of preparing a trial)."""
     model = copy.copy(scene.model) if model is None else model
     perturb_model(scene, model, friction, mass_scale)
-    hand_rot, state0, sens0 = _initial_with(scene, model, data, pose, obj_q, opening)
+    hand_rot, state0, sens0, row0 = _initial_with(scene, model, data, pose, obj_q, opening)
     _, ctrl, force, ends = _schedule(scene, hand_rot, scene.protocol == "table", scene.object_mass * mass_scale)
-    return PreparedTrial(model, state0, sens0, hand_rot, ctrl, force, ends)
+    return PreparedTrial(model, state0, sens0, hand_rot, ctrl, force, ends, row0)
 
 
 def start_pose(scene: Scene):
@@ -262,11 +275,19 @@ def start_pose(scene: Scene):
 
 
 def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=None, threads: int = 1,
-               batch: int = 32, progress=None) -> list[dict]:
+               batch: int = 32, progress=None, early_stop: bool = False) -> list[dict]:
     """Execute and classify trials of `poses` ((n, 4, 4), gripper -> object) in a rollout scene
     (`build_rollout_scene`); `friction` (n,) sliding coefficients or None (the physics default),
     `mass_scale` (n,) factors on the object's mass or None, `openings` (n,) m pre-grasp pad
-    separations or None (fully open). Returns `classify` dicts in order."""
+    separations or None (fully open). Returns `classify` dicts in order.
+
+    `early_stop`: a trial whose outcome is already fixed at the end of the squeeze (`collision`,
+    `missed`, or `unstable` by then: `classify` checks them on samples up to there, before any
+    later outcome) is not stepped further (`_stops`); its dict is classified on the samples it
+    has, so the outcome is the full run's, and its measurements (lift, slip, sim_seconds) are
+    those at the stop. The one exception: a trial fixed as a collision or miss that would have
+    diverged later reads as that, not `unstable`. The other trials run on unchanged, step for
+    step (the batch's state rows carry the warm start: tests/test_rollout.py)."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
     n = len(poses)
     openings = [None] * n if openings is None else np.asarray(openings, dtype=float).reshape(n)
@@ -278,24 +299,37 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
         from .batch import unstable_result
         return [unstable_result("object diverged while settling on the table") for _ in range(n)]
     threads = max(1, int(threads))
-    datas = [mujoco.MjData(scene.model) for _ in range(threads)]
-    scratch = mujoco.MjData(scene.model)       # for preparing trials while a rollout runs
+    scratch = mujoco.MjData(scene.model)       # for preparing trials while a batch runs
     spec = int(mujoco.mjtState.mjSTATE_CTRL) | (0 if table else int(mujoco.mjtState.mjSTATE_XFRC_APPLIED))
+    phase = _schedule(scene, np.eye(3), table, scene.object_mass)[0]
+    cuts = [0, len(phase)]
+    if early_stop:
+        cuts.insert(1, int(np.flatnonzero(phase <= SQUEEZE)[-1]) + 1)
     bounds = _batches(n, batch)
     # Issue 12: one batch in flight while the next is prepared, so two slots of model copies and
     # output arrays serve every batch (fresh 20 MB outputs per batch were paid in page faults).
-    slots = [_Slot(scene, max(hi - lo for lo, hi in bounds)) for _ in range(1 if threads == 1 else 2)]
+    slots = [_Slot(scene, max(hi - lo for lo, hi in bounds), threads, cuts)
+             for _ in range(1 if threads == 1 else 2)]
 
     def prepare(lo, hi, slot):
         trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q, openings[i],
-                                slot.model(j)) for j, i in enumerate(range(lo, hi))]
+                                slot.models[j]) for j, i in enumerate(range(lo, hi))]
         control = np.array([tr.ctrl if tr.force is None else _with_force(scene, tr.ctrl, tr.force) for tr in trials])
+        slot.load(trials)
         return trials, control
 
+    def execute(slot, trials, control):
+        stop = (lambda alive, seg: _stops(scene, trials, alive, seg, cuts[1], table)) if early_stop else None
+        return slot.run(len(trials), control, spec, stop)
+
     def judge(trials, result):
-        states, sens = result
+        segments, early = result
         for j, tr in enumerate(trials):
-            rec = _record(scene, states[j], sens[j], tr.sens0, tr.state0, tr.sample_ends, tr.hand_rot,
+            if j in early:
+                out.append(early[j])
+                continue
+            parts = [(a, seg[0][_position(alive, j)], seg[1][_position(alive, j)]) for a, alive, seg in segments]
+            rec = _record(scene, parts, tr.sens0, tr.state0, tr.sample_ends, tr.hand_rot,
                           scene.object_com.copy(), table)
             out.append(classify(rec, scene.physics))
         if progress:
@@ -305,31 +339,71 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
     if threads == 1:     # one core: everything in this thread
         for lo, hi in bounds:
             trials, control = prepare(lo, hi, slots[0])
-            judge(trials, mj_rollout.rollout([tr.model for tr in trials], datas[0],
-                                             np.array([tr.state0 for tr in trials]), control, control_spec=spec,
-                                             initial_warmstart=np.zeros((hi - lo, scene.model.nv)),
-                                             **slots[0].outputs(hi - lo)))
+            judge(trials, execute(slots[0], trials, control))
         return out
-    # Several threads: the C++ pool steps one batch (GIL released) while this thread prepares the
-    # next and judges the previous, so the pool never waits for Python.
+    # Several threads: the batch steps one batch on its threads, the runner's among them (GIL
+    # released), while this thread prepares the next and judges the previous.
     from concurrent.futures import ThreadPoolExecutor
-    with mj_rollout.Rollout(nthread=threads) as pool, ThreadPoolExecutor(1) as runner:
-        def launch(trials, control, slot):
-            return runner.submit(pool.rollout, [tr.model for tr in trials], datas,
-                                 np.array([tr.state0 for tr in trials]), control, control_spec=spec,
-                                 initial_warmstart=np.zeros((len(trials), scene.model.nv)),
-                                 **slot.outputs(len(trials)))
+    with ThreadPoolExecutor(1) as runner:
         prev = None
         for b, (lo, hi) in enumerate(bounds):
             slot = slots[b % 2]               # the slot the batch before the previous one has left
             trials, control = prepare(lo, hi, slot)
             if prev is not None:
                 result = prev[1].result()
-            running = (trials, launch(trials, control, slot))
+            running = (trials, runner.submit(execute, slot, trials, control))
             if prev is not None:
                 judge(prev[0], result)
             prev = running
         judge(prev[0], prev[1].result())
+    return out
+
+
+def _position(alive: np.ndarray, j: int) -> int | None:
+    """Where trial j sits among a segment's simulations `alive` (sorted), or None."""
+    p = int(np.searchsorted(alive, j))
+    return p if p < len(alive) and alive[p] == j else None
+
+
+def _gather(parts, idx: np.ndarray, sens: bool = True):
+    """One trial's state rows (and sensor rows, or None) at global steps `idx`, from the segments
+    it ran: `parts` = [(first step, state rows, sensor rows)]."""
+    st = np.empty((len(idx), parts[0][1].shape[1]))
+    se = np.empty((len(idx), parts[0][2].shape[1])) if sens else None
+    for a, states, sensors in parts:
+        m = (idx >= a) & (idx < a + len(states))
+        st[m] = states[idx[m] - a]
+        if sens:
+            se[m] = sensors[idx[m] - a]
+    return st, se
+
+
+def _stops(scene: Scene, trials, alive: np.ndarray, seg, cut: int, table: bool) -> dict:
+    """{batch position: classify dict} of the trials among `alive` whose outcome is fixed after
+    segment one (steps [0, cut): approach, close, squeeze): unstable, collision or missed, which
+    `classify` decides on those samples alone. A quick look at the contact counts and the
+    object's motion picks the trials worth classifying (the rest run on either way)."""
+    p, sl = scene.physics, scene.extra["rollout_sensors"]
+    states, sens = seg
+    ends = [(e, ph) for e, ph in trials[0].sample_ends if e <= cut]
+    idx = np.array([e - 1 for e, _ in ends])
+    approach = np.array([ph for _, ph in ends]) <= APPROACH
+    se, st = sens[:len(alive)][:, idx], states[:len(alive)][:, idx]
+    touched = (se[:, :, sl["palm"]] > 0).any(axis=(1, 2)) | (se[:, approach, sl["block"].start] > 0).any(axis=1)
+    if table:
+        touched |= (se[:, :, sl["hand_table"]] > 0).any(axis=(1, 2))
+    pads = np.minimum(se[:, -1, sl["pad_neg"]], se[:, -1, sl["pad_pos"]])[:, 0] < 0.5
+    o = 1 + scene.object_qpos
+    start = np.array([trials[j].state0[o:o + 3] for j in alive])
+    moved = np.linalg.norm(st[:, :, o:o + 3] - start[:, None], axis=2).max(axis=1) > 0.5 * p.push_bound
+    odd = ~np.isfinite(st).all(axis=(1, 2)) | ~np.isfinite(se).all(axis=(1, 2)) | (np.diff(st[:, :, 0], axis=1) <= 0).any(axis=1)
+    out = {}
+    for k in np.flatnonzero(touched | pads | moved | odd):
+        j, tr = int(alive[k]), trials[int(alive[k])]
+        rec = _record(scene, [(0, states[k], sens[k])], tr.sens0, tr.state0, ends, tr.hand_rot, scene.object_com.copy(), table)
+        res = classify(rec, p)
+        if res["outcome"] in ("unstable", "collision", "missed"):
+            out[j] = res
     return out
 
 
@@ -348,23 +422,39 @@ def _batches(n: int, batch: int) -> list[tuple[int, int]]:
 
 
 class _Slot:
-    """Model copies and rollout output arrays for one batch in flight, reused batch after batch."""
+    """A `mujoco.batch.Batch` of `size` simulations on their own model copies, and its record
+    arrays per segment (steps cuts[s] to cuts[s + 1]), reused batch after batch."""
 
-    def __init__(self, scene: Scene, size: int):
-        self.scene, self.models = scene, []
-        nstep = len(_schedule(scene, np.eye(3), scene.protocol == "table", scene.object_mass)[0])
+    def __init__(self, scene: Scene, size: int, threads: int, cuts: list):
         m = scene.model
-        self.state = np.empty((size, nstep, mujoco.mj_stateSize(m, _STATE)))
-        self.sensordata = np.empty((size, nstep, m.nsensordata))
+        self.models = [copy.copy(m) for _ in range(size)]
+        self.batch = mj_batch.Batch(m, nsim=size, nthread=threads)
+        self.cuts = cuts
+        nstate = mujoco.mj_stateSize(m, _STATE)
+        self.out = [(np.empty((size, b - a, nstate)), np.empty((size, b - a, m.nsensordata)))
+                    for a, b in zip(cuts[:-1], cuts[1:])]
 
-    def model(self, j: int):
-        while len(self.models) <= j:
-            self.models.append(copy.copy(self.scene.model))
-        return self.models[j]
+    def load(self, trials) -> None:
+        """The trials' models (edited in place by `prepare_trial`) and initial state rows."""
+        self.batch.set_models(self.models)
+        self.batch.state[:len(trials)] = [tr.row0 for tr in trials]
 
-    def outputs(self, size: int) -> dict:
-        """The first `size` trials' output arrays (rollout writes every step of every trial)."""
-        return {"state": self.state[:size], "sensordata": self.sensordata[:size]}
+    def run(self, n: int, control: np.ndarray, spec: int, stop=None):
+        """Step the first n simulations segment by segment; `stop(alive, (states, sens))` after a
+        segment gives {position: result} of trials not to step further. Returns the segments as
+        (first step, positions stepped, (states, sens)) and the stopped trials' results."""
+        alive, segments, early = np.arange(n), [], {}
+        for s, (a, b) in enumerate(zip(self.cuts[:-1], self.cuts[1:])):
+            if not len(alive):
+                break
+            st, se = (x[:len(alive)] for x in self.out[s])
+            self.batch.rollout(b - a, control[alive, a:b], control_spec=spec, record=_RECORD, ids=alive,
+                               out={_STATE: st, "sensordata": se})
+            segments.append((a, alive, (st, se)))
+            if stop is not None and s + 2 < len(self.cuts):
+                early.update(stop(alive, (st, se)))
+                alive = np.array([j for j in alive if j not in early], dtype=int)
+        return [(a, al, (st, se)) for a, al, (st, se) in segments], early
 
 
 def _initial_with(scene, model, data, pose, obj_q, opening=None):

@@ -196,8 +196,9 @@ def _runner(obj, gripper, physics, protocol, config, progress):
             return run
 
         def run(poses, friction, mass_scale, openings):
+            # only the outcome is kept: trials already failed after the squeeze stop there (exact)
             res = run_trials(scene, poses, friction=friction, mass_scale=mass_scale, openings=openings,
-                             threads=config.threads, progress=progress)
+                             threads=config.threads, progress=progress, early_stop=True)
             return [r["outcome"] for r in res]
         return run
     from .batch import trial_result

@@ -159,3 +159,50 @@ def test_rollout_batches_cover_every_trial_with_a_short_first_and_last(n):
     assert min(sizes) >= 1 and max(sizes) <= 32 and sizes[0] == min(n, 8)
     if len(sizes) > 2:
         assert sizes[-1] <= 8
+
+
+@pytest.mark.parametrize("protocol", ["table", "float"])
+def test_early_stop_keeps_every_outcome_and_stops_only_the_fixed_trials(protocol):
+    """Trials already missed or collided at the end of the squeeze stop there (their sim time is
+    the squeeze's end); every outcome is the full run's, and the trials that go on are stepped
+    exactly as in one segment (identical results), on one thread and on two."""
+    scene = build_rollout_scene(load_builtin("box"), GRIPPER, None, protocol, frame_sensors=False)
+    p = scene.physics
+    squeeze_end = p.steps(p.approach_distance / p.approach_speed) + p.steps(p.close_time) + p.steps(p.squeeze_time)
+    full = run_trials(scene, BOX_POSES)
+    for threads, batch in ((1, 32), (2, 3)):
+        early = run_trials(scene, BOX_POSES, early_stop=True, threads=threads, batch=batch)
+        assert [r["outcome"] for r in early] == [r["outcome"] for r in full]
+        stopped = [i for i, r in enumerate(early) if r["sim_seconds"] < full[i]["sim_seconds"]]
+        assert stopped == [i for i, r in enumerate(full) if r["outcome"] in ("missed", "collision")]
+        assert len(stopped) >= 3                                   # the miss and two collisions
+        for i, r in enumerate(early):
+            if i in stopped:
+                assert r["sim_seconds"] == pytest.approx(squeeze_end * p.timestep, abs=1e-9)
+                assert r["detail"] == full[i]["detail"] and r["contacts"] == full[i]["contacts"]
+            else:
+                assert r == full[i]
+
+
+def test_batch_segments_continue_the_trials_step_for_step():
+    """`mujoco.batch` rows carry the warm start, so a rollout cut in two segments (the second on a
+    subset) records the very states and sensors of one segment, bit for bit."""
+    import mujoco
+    from opgrasp.sim.rollout import _Slot, prepare_trial, start_pose
+    scene = build_rollout_scene(load_builtin("box"), GRIPPER, frame_sensors=False)
+    q, data = start_pose(scene), mujoco.MjData(scene.model)
+    spec = int(mujoco.mjtState.mjSTATE_CTRL)
+    runs = []
+    for cuts in ([0, 1075], [0, 325, 1075]):
+        slot = _Slot(scene, 4, 1, cuts)
+        trials = [prepare_trial(scene, BOX_POSES[i], None, 1.0, data, q, None, slot.models[i]) for i in range(4)]
+        assert len(trials[0].ctrl) == 1075
+        slot.load(trials)
+        drop = (lambda alive, seg: {1: None}) if len(cuts) == 3 else None      # trial 1 stops after segment one
+        segments, early = slot.run(4, np.array([t.ctrl for t in trials]), spec, drop)
+        runs.append([(a, alive.copy(), st.copy(), se.copy()) for a, alive, (st, se) in segments])
+    (_, _, st, se), = runs[0]
+    (_, first, st1, se1), (a, alive, st2, se2) = runs[1]
+    assert list(first) == [0, 1, 2, 3] and list(alive) == [0, 2, 3] and a == 325
+    assert np.array_equal(st1, st[:, :325]) and np.array_equal(se1, se[:, :325])
+    assert np.array_equal(st2, st[[0, 2, 3], 325:]) and np.array_equal(se2, se[[0, 2, 3], 325:])
