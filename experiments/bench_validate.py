@@ -94,6 +94,13 @@ def _validation_scene(build) -> dict:
     return {"frame_sensors": False} if "frame_sensors" in inspect.signature(build).parameters else {}
 
 
+def _validation_run(run) -> dict:
+    """`run_trials` options as validation sets them: trials fixed at the squeeze's end stop there,
+    where the revision being timed has the option (issue 12, round 5)."""
+    import inspect
+    return {"early_stop": True} if "early_stop" in inspect.signature(run).parameters else {}
+
+
 def _engine(name: str, obj, gripper, poses, mu, mass) -> tuple[list[str], dict]:
     from opgrasp.sim.batch import trial_result
     from opgrasp.sim.rollout import build_rollout_scene, run_trials
@@ -113,7 +120,7 @@ def _engine(name: str, obj, gripper, poses, mu, mass) -> tuple[list[str], dict]:
     else:
         scene = build_rollout_scene(obj, gripper, None, "table", **_validation_scene(build_rollout_scene))
         out = [r["outcome"] for r in run_trials(scene, poses, friction=mu, mass_scale=mass,
-                                                threads=int(name.split("_")[1]))]
+                                                threads=int(name.split("_")[1]), **_validation_run(run_trials))]
     wall, cpu, main_cpu = time.perf_counter() - t0, time.process_time() - c0, time.thread_time() - m0
     # Load-independent measures of what runs beside the stepping: this thread's CPU (scene
     # build, preparing and judging trials) and the page faults of fresh memory.

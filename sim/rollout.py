@@ -34,7 +34,11 @@ what validation runs).
 """
 from __future__ import annotations
 
+import contextlib
 import copy
+import ctypes
+import glob
+import os
 from dataclasses import dataclass
 
 import mujoco
@@ -336,13 +340,19 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
             progress(len(trials))
 
     out: list[dict] = []
-    if threads == 1:     # one core: everything in this thread
-        for lo, hi in bounds:
-            trials, control = prepare(lo, hi, slots[0])
-            judge(trials, execute(slots[0], trials, control))
-        return out
-    # Several threads: the batch steps one batch on its threads, the runner's among them (GIL
-    # released), while this thread prepares the next and judges the previous.
+    with profiler_off():
+        if threads == 1:     # one core: everything in this thread
+            for lo, hi in bounds:
+                trials, control = prepare(lo, hi, slots[0])
+                judge(trials, execute(slots[0], trials, control))
+        else:
+            _pipelined(bounds, slots, prepare, execute, judge)
+    return out
+
+
+def _pipelined(bounds, slots, prepare, execute, judge) -> None:
+    """Several threads: the batch steps one batch on its threads, the runner's among them (GIL
+    released), while this thread prepares the next and judges the previous."""
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(1) as runner:
         prev = None
@@ -356,7 +366,33 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
                 judge(prev[0], result)
             prev = running
         judge(prev[0], prev[1].result())
-    return out
+
+
+@contextlib.contextmanager
+def profiler_off():
+    """MuJoCo's built-in profiler (mjData.timer) off while trials step, then as it was. `import
+    mujoco` installs a native `mjcb_time`, which `mujoco.set_mjcb_time(None)` leaves in place
+    (mujoco 4.1.0), so every step reads the clock for each of its stage timers; nothing here
+    reads them (issue 12: clock_gettime was 4.6 % of a 2-thread cylinder validation's CPU
+    samples, perf). Physics never reads the timers. A process-wide pointer: two threads running
+    trials at once may leave the profiler off (timings only)."""
+    ptr = None
+    for name in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), name)))
+        if found:
+            try:
+                ptr = ctypes.c_void_p.in_dll(ctypes.CDLL(found[0]), "mjcb_time")
+            except (OSError, ValueError):
+                ptr = None
+            break
+    old = ptr.value if ptr is not None else None
+    if ptr is not None:
+        ptr.value = None
+    try:
+        yield
+    finally:
+        if ptr is not None:
+            ptr.value = old
 
 
 def _position(alive: np.ndarray, j: int) -> int | None:

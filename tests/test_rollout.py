@@ -206,3 +206,23 @@ def test_batch_segments_continue_the_trials_step_for_step():
     assert list(first) == [0, 1, 2, 3] and list(alive) == [0, 2, 3] and a == 325
     assert np.array_equal(st1, st[:, :325]) and np.array_equal(se1, se[:, :325])
     assert np.array_equal(st2, st[[0, 2, 3], 325:]) and np.array_equal(se2, se[[0, 2, 3], 325:])
+
+
+def test_profiler_is_off_while_trials_step_and_back_after():
+    """`import mujoco` installs a native timer callback that `set_mjcb_time(None)` leaves; the
+    trials step without it (the clock reads cost CPU) and the profiler works again after."""
+    import mujoco
+    from opgrasp.sim.rollout import profiler_off
+    scene = build_rollout_scene(load_builtin("box"), GRIPPER)
+    m, d = scene.model, scene.data
+    step = mujoco.mjtTimer.mjTIMER_STEP
+
+    def timed():
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_step(m, d, nstep=50)
+        return d.timer[step].number, d.timer[step].duration
+    assert timed()[1] > 0                     # the bindings' profiler is on
+    with profiler_off():
+        assert timed() == (50, 0.0)           # steps counted, no clock read
+        assert run_trials(scene, BOX_POSES[:1])[0]["outcome"] == "lifted"
+    assert timed()[1] > 0
