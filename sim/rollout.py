@@ -57,7 +57,10 @@ _NORMAL = int(mujoco.mjtConDataField.mjCONDATA_NORMAL)
 _MINDIST = 1            # contact sensor reduce="mindist"
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _ROW = mujoco.mjtState.mjSTATE_INTEGRATION   # a batch simulation's state row (warm start included)
-_RECORD = (_STATE, "sensordata")
+# What a batch records per step: time and qpos (the state's first components, so its rows index as
+# _STATE's do), and the sensors; the velocities and activations are never sampled.
+_TIME_QPOS = int(mujoco.mjtState.mjSTATE_TIME) | int(mujoco.mjtState.mjSTATE_QPOS)
+_RECORD = (_TIME_QPOS, "sensordata")
 # Sensor layout (added in this order; each a slice of sensordata).
 _SENSORS = (("pad_neg", 1), ("pad_pos", 1), ("palm", 1), ("hand_table", 1),
             ("block", _BLOCK_SLOTS * 4), ("hand_pos", 3), ("obj_pos", 3), ("obj_quat", 4))
@@ -188,7 +191,7 @@ def _record(scene: Scene, parts, start_sens, start_state, sample_ends, hand_rot,
     phase = np.concatenate([[START], [ph for _, ph in sample_ends]]).astype(np.int8)
     nq = scene.model.nq
     states, sens = _gather(parts, idx)
-    st = np.vstack([start_state[None], states])
+    st = np.vstack([start_state[None, :states.shape[1]], states])   # time and qpos lead both
     se = np.vstack([start_sens[None], sens])
     # the poses the sample's forward pass saw: the state one step before it (the START sample's own)
     seen = np.vstack([start_state[None, 1:1 + nq], _gather(parts, np.maximum(idx - 1, 0), sens=False)[0][:, 1:1 + nq]])
@@ -466,7 +469,7 @@ class _Slot:
         self.models = [copy.copy(m) for _ in range(size)]
         self.batch = mj_batch.Batch(m, nsim=size, nthread=threads)
         self.cuts = cuts
-        nstate = mujoco.mj_stateSize(m, _STATE)
+        nstate = mujoco.mj_stateSize(m, _TIME_QPOS)
         self.out = [(np.empty((size, b - a, nstate)), np.empty((size, b - a, m.nsensordata)))
                     for a, b in zip(cuts[:-1], cuts[1:])]
 
@@ -485,7 +488,7 @@ class _Slot:
                 break
             st, se = (x[:len(alive)] for x in self.out[s])
             self.batch.rollout(b - a, control[alive, a:b], control_spec=spec, record=_RECORD, ids=alive,
-                               out={_STATE: st, "sensordata": se})
+                               out={_TIME_QPOS: st, "sensordata": se})
             segments.append((a, alive, (st, se)))
             if stop is not None and s + 2 < len(self.cuts):
                 early.update(stop(alive, (st, se)))
