@@ -88,10 +88,12 @@ def _limit_worker(args):
 
 
 def _validation_scene(build) -> dict:
-    """The rollout scene's options as validation sets them (sim/validate.py): no frame sensors,
-    where the revision being timed (a --baseline worker's) has the option."""
+    """The rollout scene's options as validation sets them (sim/validate.py): no frame sensors, the
+    sensors computed at the samples only, where the revision being timed (a --baseline worker's)
+    has the option."""
     import inspect
-    return {"frame_sensors": False} if "frame_sensors" in inspect.signature(build).parameters else {}
+    params = inspect.signature(build).parameters
+    return {name: value for name, value in (("frame_sensors", False), ("sample_sensors", True)) if name in params}
 
 
 def _validation_run(run) -> dict:

@@ -89,6 +89,21 @@ def _add_sensors(spec: mujoco.MjSpec, frames: bool = True) -> None:
         spec.add_sensor(name=f"rollout_{name}", type=kind, objtype=xbody, objname=target)
 
 
+def _periodic(scene: Scene) -> None:
+    """Sensors computed every P steps, P the largest step count dividing every sample's (5 with the
+    defaults: samples every 5 steps up to the squeeze's end, every 25 after), at the steps whose
+    forward pass a sample reads, instead of every step (issue 12: the contact sensors were 3 % of
+    a validation's CPU samples, perf). MuJoCo's sensor `interval` (period, phase): phase -1.5 steps
+    puts the computations at steps P, 2P, ... (time (kP - 1) dt) with half a step of margin for
+    the accumulated time's rounding (phase -1 step missed the last samples of a trial by one step).
+    The START sample, due at no step, is computed with the period lifted (`_initial`)."""
+    p = scene.physics
+    ends = [e for e, _ in _schedule(scene, np.eye(3), scene.protocol == "table", scene.object_mass)[3]]
+    period = int(np.gcd.reduce(ends))
+    if period >= 2:
+        scene.model.sensor_interval[:] = [period * p.timestep, -1.5 * p.timestep]
+
+
 def _strip_table_sensor(spec: mujoco.MjSpec) -> None:
     """Without a table (float) the hand/table sensor has nothing to match: drop it."""
     for s in list(spec.sensors):
@@ -97,15 +112,22 @@ def _strip_table_sensor(spec: mujoco.MjSpec) -> None:
 
 
 def build_rollout_scene(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table",
-                        frame_sensors: bool = True) -> Scene:
+                        frame_sensors: bool = True, sample_sensors: bool = False) -> Scene:
     """`build_scene` plus the sensors a rollout records (the dynamics are the same model's);
     `frame_sensors`: also the hand and object poses as sensors, which the Warp engine reads and
-    `run_trials` does not need (validation builds its rollout scene without them)."""
+    `run_trials` does not need (validation builds its rollout scene without them);
+    `sample_sensors`: the sensors computed only at the steps `run_trials` samples (`_periodic`;
+    validation's rollout scenes, not the Warp engine's)."""
     def extend(spec):
         _add_sensors(spec, frame_sensors)
         if protocol != "table":
             _strip_table_sensor(spec)
+        if sample_sensors:
+            for sensor in spec.sensors:
+                sensor.nsample = 1       # a periodic sensor needs a history slot (MuJoCo's `interval`)
     scene = build_scene(obj, gripper, physics, protocol, extend=extend)
+    if sample_sensors:
+        _periodic(scene)
     m = scene.model
     slices, adr = {}, 0
     for name, dim in _SENSORS:
@@ -174,7 +196,10 @@ def _initial(scene: Scene, model, data, pose, obj_q, opening=None):
     data.act[model.actuator_actadr[scene.hand_act]] = q_start
     data.qpos[scene.object_qpos:scene.object_qpos + 7] = obj_q
     set_pregrasp(scene, model, data, opening)
+    period = model.sensor_interval[:, 0].copy()
+    model.sensor_interval[:, 0] = 0.0     # the START sample reads every sensor (`_periodic`)
     mujoco.mj_forward(model, data)
+    model.sensor_interval[:, 0] = period
     state = np.empty(mujoco.mj_stateSize(model, _STATE))
     mujoco.mj_getState(model, data, state, _STATE)
     data.qacc_warmstart[:] = 0.0              # as mujoco.rollout's zero initial_warmstart

@@ -185,7 +185,8 @@ def _runner(obj, gripper, physics, protocol, config, progress):
     if config.engine in ("rollout", "warp"):
         from .rollout import build_rollout_scene, run_trials
         # the rollout engine reads the poses from its recorded states; Warp reads frame sensors
-        scene = build_rollout_scene(obj, gripper, physics, protocol, frame_sensors=config.engine == "warp")
+        scene = build_rollout_scene(obj, gripper, physics, protocol, frame_sensors=config.engine == "warp",
+                                    sample_sensors=config.engine == "rollout")
         if config.engine == "warp":
             from .warp_batch import run_trials_warp
 

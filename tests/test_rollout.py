@@ -226,3 +226,34 @@ def test_profiler_is_off_while_trials_step_and_back_after():
         assert timed() == (50, 0.0)           # steps counted, no clock read
         assert run_trials(scene, BOX_POSES[:1])[0]["outcome"] == "lifted"
     assert timed()[1] > 0
+
+
+@pytest.mark.parametrize("protocol", ["table", "float"])
+def test_sensors_computed_only_at_the_samples_give_the_same_records(protocol):
+    """`sample_sensors`: the contact sensors run every 5 steps (MuJoCo's interval), at the steps
+    the samples read; every sampled sensor value (START included) and so every result is that of
+    sensors computed every step."""
+    import mujoco
+    from opgrasp.sim.rollout import _Slot, _schedule, _with_force, prepare_trial, start_pose
+    every = build_rollout_scene(load_builtin("box"), GRIPPER, None, protocol, frame_sensors=False)
+    sampled = build_rollout_scene(load_builtin("box"), GRIPPER, None, protocol, frame_sensors=False,
+                                  sample_sensors=True)
+    assert np.allclose(sampled.model.sensor_interval[:, 0], 5 * sampled.physics.timestep)
+    assert not every.model.sensor_interval.any()
+    spec = int(mujoco.mjtState.mjSTATE_CTRL) | (0 if protocol == "table" else int(mujoco.mjtState.mjSTATE_XFRC_APPLIED))
+    rows = []
+    for scene in (every, sampled):
+        q, data = start_pose(scene), mujoco.MjData(scene.model)
+        nstep = len(_schedule(scene, np.eye(3), protocol == "table", scene.object_mass)[0])
+        slot = _Slot(scene, len(BOX_POSES), 1, [0, nstep])
+        trials = [prepare_trial(scene, p, None, 1.0, data, q, None, slot.models[i]) for i, p in enumerate(BOX_POSES)]
+        control = np.array([t.ctrl if t.force is None else _with_force(scene, t.ctrl, t.force) for t in trials])
+        slot.load(trials)
+        (_, _, (st, se)), = slot.run(len(trials), control, spec)[0]
+        idx = np.array([e - 1 for e, _ in trials[0].sample_ends])
+        rows.append((np.array([t.sens0 for t in trials]), se[:, idx].copy(), st.copy(), se.copy()))
+    assert np.array_equal(rows[0][0], rows[1][0])                    # START
+    assert np.array_equal(rows[0][1], rows[1][1])                    # every sample
+    assert np.array_equal(rows[0][2], rows[1][2])                    # the same motion
+    assert not np.array_equal(rows[0][3], rows[1][3])                # held between the samples
+    assert same(run_trials(sampled, BOX_POSES), run_trials(every, BOX_POSES))
