@@ -459,7 +459,8 @@ def _stops(scene: Scene, trials, alive: np.ndarray, seg, cut: int, table: bool) 
     pads = np.minimum(se[:, -1, sl["pad_neg"]], se[:, -1, sl["pad_pos"]])[:, 0] < 0.5
     o = 1 + scene.object_qpos
     start = np.array([trials[j].state0[o:o + 3] for j in alive])
-    moved = np.linalg.norm(st[:, :, o:o + 3] - start[:, None], axis=2).max(axis=1) > 0.5 * p.push_bound
+    # `classify` measures the push at the approach's end (the pads may move the object after it)
+    moved = np.linalg.norm(st[:, approach, o:o + 3] - start[:, None], axis=2).max(axis=1, initial=0.0) > 0.5 * p.push_bound
     odd = ~np.isfinite(st).all(axis=(1, 2)) | ~np.isfinite(se).all(axis=(1, 2)) | (np.diff(st[:, :, 0], axis=1) <= 0).any(axis=1)
     out = {}
     for k in np.flatnonzero(touched | pads | moved | odd):

@@ -182,6 +182,10 @@ def test_early_stop_keeps_every_outcome_and_stops_only_the_fixed_trials(protocol
                 assert r["detail"] == full[i]["detail"] and r["contacts"] == full[i]["contacts"]
             else:
                 assert r == full[i]
+    # as validation runs it: sensors computed at the samples only, two threads, batches of 3
+    sampled = build_rollout_scene(load_builtin("box"), GRIPPER, None, protocol, frame_sensors=False,
+                                  sample_sensors=True)
+    assert run_trials(sampled, BOX_POSES, early_stop=True, threads=2, batch=3) == early
 
 
 def test_batch_segments_continue_the_trials_step_for_step():
