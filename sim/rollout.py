@@ -430,15 +430,15 @@ def _position(alive: np.ndarray, j: int) -> int | None:
 
 
 def _gather(parts, idx: np.ndarray, sens: bool = True):
-    """One trial's state rows (and sensor rows, or None) at global steps `idx`, from the segments
-    it ran: `parts` = [(first step, state rows, sensor rows)]."""
+    """One trial's state rows (and sensor rows, or None) at global steps `idx` (non-decreasing),
+    from the segments it ran: `parts` = [(first step, state rows, sensor rows)]."""
     st = np.empty((len(idx), parts[0][1].shape[1]))
     se = np.empty((len(idx), parts[0][2].shape[1])) if sens else None
     for a, states, sensors in parts:
-        m = (idx >= a) & (idx < a + len(states))
-        st[m] = states[idx[m] - a]
+        lo, hi = np.searchsorted(idx, (a, a + len(states)))
+        st[lo:hi] = states[idx[lo:hi] - a]
         if sens:
-            se[m] = sensors[idx[m] - a]
+            se[lo:hi] = sensors[idx[lo:hi] - a]
     return st, se
 
 
