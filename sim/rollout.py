@@ -1,4 +1,4 @@
-"""Many trials of one object as threaded C++ rollouts (`mujoco.rollout`), no Python loop per step.
+"""Many trials of one object as threaded C++ batches (`mujoco.batch`), no Python loop per step.
 
 The same protocols as `trial.run_trial` (the per-step reference), written as open-loop control
 sequences: every phase has a constant command, so a trial is a (nstep, ncontrol) array fixed in
@@ -23,17 +23,27 @@ object's centre of mass cancels it until the hold (the hand and pads are gravity
 the object is the only body that feels it). Pulls are applied forces too (`xfrc_applied`).
 
 Divergence: non-finite state or time that stops advancing marks a trial `unstable`, as in the
-reference. Per-trial MuJoCo warning counters are not visible through rollout (they live in the
-per-thread MjData); a warning that does not end in a non-finite state is missed here.
+reference (a batch simulation whose MuJoCo warning counters rise stops stepping and repeats its
+last state, so its time stops advancing).
+
+Engine (issue 12, round 5): `mujoco.batch.Batch` instead of `mujoco.rollout`: the same steps (the
+same states and sensors, bit for bit: bench_validate's `same_outcomes`), but a simulation's state
+row keeps its warm start between calls, so a trial can be stepped in segments and the trials
+whose outcome the first segment already fixes left out of the rest (`run_trials(early_stop=True)`,
+what validation runs).
 """
 from __future__ import annotations
 
+import contextlib
 import copy
+import ctypes
+import glob
+import os
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from mujoco import rollout as mj_rollout
+from mujoco import batch as mj_batch
 
 from .config import PhysicsConfig
 from .outcome import classify
@@ -46,6 +56,11 @@ _FOUND = int(mujoco.mjtConDataField.mjCONDATA_FOUND)
 _NORMAL = int(mujoco.mjtConDataField.mjCONDATA_NORMAL)
 _MINDIST = 1            # contact sensor reduce="mindist"
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_ROW = mujoco.mjtState.mjSTATE_INTEGRATION   # a batch simulation's state row (warm start included)
+# What a batch records per step: time and qpos (the state's first components, so its rows index as
+# _STATE's do), and the sensors; the velocities and activations are never sampled.
+_TIME_QPOS = int(mujoco.mjtState.mjSTATE_TIME) | int(mujoco.mjtState.mjSTATE_QPOS)
+_RECORD = (_TIME_QPOS, "sensordata")
 # Sensor layout (added in this order; each a slice of sensordata).
 _SENSORS = (("pad_neg", 1), ("pad_pos", 1), ("palm", 1), ("hand_table", 1),
             ("block", _BLOCK_SLOTS * 4), ("hand_pos", 3), ("obj_pos", 3), ("obj_quat", 4))
@@ -74,6 +89,21 @@ def _add_sensors(spec: mujoco.MjSpec, frames: bool = True) -> None:
         spec.add_sensor(name=f"rollout_{name}", type=kind, objtype=xbody, objname=target)
 
 
+def _periodic(scene: Scene) -> None:
+    """Sensors computed every P steps, P the largest step count dividing every sample's (5 with the
+    defaults: samples every 5 steps up to the squeeze's end, every 25 after), at the steps whose
+    forward pass a sample reads, instead of every step (issue 12: the contact sensors were 3 % of
+    a validation's CPU samples, perf). MuJoCo's sensor `interval` (period, phase): phase -1.5 steps
+    puts the computations at steps P, 2P, ... (time (kP - 1) dt) with half a step of margin for
+    the accumulated time's rounding (phase -1 step missed the last samples of a trial by one step).
+    The START sample, due at no step, is computed with the period lifted (`_initial`)."""
+    p = scene.physics
+    ends = [e for e, _ in _schedule(scene, np.eye(3), scene.protocol == "table", scene.object_mass)[3]]
+    period = int(np.gcd.reduce(ends))
+    if period >= 2:
+        scene.model.sensor_interval[:] = [period * p.timestep, -1.5 * p.timestep]
+
+
 def _strip_table_sensor(spec: mujoco.MjSpec) -> None:
     """Without a table (float) the hand/table sensor has nothing to match: drop it."""
     for s in list(spec.sensors):
@@ -82,15 +112,22 @@ def _strip_table_sensor(spec: mujoco.MjSpec) -> None:
 
 
 def build_rollout_scene(obj, gripper, physics: PhysicsConfig | None = None, protocol: str = "table",
-                        frame_sensors: bool = True) -> Scene:
+                        frame_sensors: bool = True, sample_sensors: bool = False) -> Scene:
     """`build_scene` plus the sensors a rollout records (the dynamics are the same model's);
     `frame_sensors`: also the hand and object poses as sensors, which the Warp engine reads and
-    `run_trials` does not need (validation builds its rollout scene without them)."""
+    `run_trials` does not need (validation builds its rollout scene without them);
+    `sample_sensors`: the sensors computed only at the steps `run_trials` samples (`_periodic`;
+    validation's rollout scenes, not the Warp engine's)."""
     def extend(spec):
         _add_sensors(spec, frame_sensors)
         if protocol != "table":
             _strip_table_sensor(spec)
+        if sample_sensors:
+            for sensor in spec.sensors:
+                sensor.nsample = 1       # a periodic sensor needs a history slot (MuJoCo's `interval`)
     scene = build_scene(obj, gripper, physics, protocol, extend=extend)
+    if sample_sensors:
+        _periodic(scene)
     m = scene.model
     slices, adr = {}, 0
     for name, dim in _SENSORS:
@@ -159,23 +196,30 @@ def _initial(scene: Scene, model, data, pose, obj_q, opening=None):
     data.act[model.actuator_actadr[scene.hand_act]] = q_start
     data.qpos[scene.object_qpos:scene.object_qpos + 7] = obj_q
     set_pregrasp(scene, model, data, opening)
+    period = model.sensor_interval[:, 0].copy()
+    model.sensor_interval[:, 0] = 0.0     # the START sample reads every sensor (`_periodic`)
     mujoco.mj_forward(model, data)
+    model.sensor_interval[:, 0] = period
     state = np.empty(mujoco.mj_stateSize(model, _STATE))
     mujoco.mj_getState(model, data, state, _STATE)
-    return hand_rot, state, data.sensordata.copy()
+    data.qacc_warmstart[:] = 0.0              # as mujoco.rollout's zero initial_warmstart
+    row = np.empty(mujoco.mj_stateSize(model, _ROW))
+    mujoco.mj_getState(model, data, row, _ROW)
+    return hand_rot, state, data.sensordata.copy(), row
 
 
-def _record(scene: Scene, states, sens, start_sens, start_state, sample_ends, hand_rot, mass_com,
+def _record(scene: Scene, parts, start_sens, start_state, sample_ends, hand_rot, mass_com,
             table: bool) -> TrialRecord:
-    """A `TrialRecord` from one rollout's per-step state and sensor arrays, sampled at the steps
-    where `run_trial` samples."""
+    """A `TrialRecord` from one trial's per-step state and sensor rows (`parts`, see `_gather`),
+    sampled at the steps where `run_trial` samples."""
     idx = np.array([e - 1 for e, _ in sample_ends])
     phase = np.concatenate([[START], [ph for _, ph in sample_ends]]).astype(np.int8)
     nq = scene.model.nq
-    st = np.vstack([start_state[None], states[idx]])
-    se = np.vstack([start_sens[None], sens[idx]])
+    states, sens = _gather(parts, idx)
+    st = np.vstack([start_state[None, :states.shape[1]], states])   # time and qpos lead both
+    se = np.vstack([start_sens[None], sens])
     # the poses the sample's forward pass saw: the state one step before it (the START sample's own)
-    seen = np.vstack([start_state[None, 1:1 + nq], states[np.maximum(idx - 1, 0), 1:1 + nq]])
+    seen = np.vstack([start_state[None, 1:1 + nq], _gather(parts, np.maximum(idx - 1, 0), sens=False)[0][:, 1:1 + nq]])
     seen[1:][idx < 1] = start_state[1:1 + nq]
     frames = poses_from_qpos(scene, seen, hand_rot)
     return record_from_samples(scene, st[:, 0], st[:, 1:1 + nq], se, phase, hand_rot, mass_com, table, frames)
@@ -240,6 +284,7 @@ class PreparedTrial:
     ctrl: np.ndarray
     force: np.ndarray | None
     sample_ends: list
+    row0: np.ndarray            # the initial state as a batch row (mjSTATE_INTEGRATION, zero warm start)
 
 
 def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, opening=None,
@@ -250,9 +295,9 @@ def prepare_trial(scene: Scene, pose, friction, mass_scale: float, data, obj_q, 
     copy (0.5 ms, half of preparing a trial)."""
     model = copy.copy(scene.model) if model is None else model
     perturb_model(scene, model, friction, mass_scale)
-    hand_rot, state0, sens0 = _initial_with(scene, model, data, pose, obj_q, opening)
+    hand_rot, state0, sens0, row0 = _initial_with(scene, model, data, pose, obj_q, opening)
     _, ctrl, force, ends = _schedule(scene, hand_rot, scene.protocol == "table", scene.object_mass * mass_scale)
-    return PreparedTrial(model, state0, sens0, hand_rot, ctrl, force, ends)
+    return PreparedTrial(model, state0, sens0, hand_rot, ctrl, force, ends, row0)
 
 
 def start_pose(scene: Scene):
@@ -262,11 +307,19 @@ def start_pose(scene: Scene):
 
 
 def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=None, threads: int = 1,
-               batch: int = 32, progress=None) -> list[dict]:
+               batch: int = 32, progress=None, early_stop: bool = False) -> list[dict]:
     """Execute and classify trials of `poses` ((n, 4, 4), gripper -> object) in a rollout scene
     (`build_rollout_scene`); `friction` (n,) sliding coefficients or None (the physics default),
     `mass_scale` (n,) factors on the object's mass or None, `openings` (n,) m pre-grasp pad
-    separations or None (fully open). Returns `classify` dicts in order."""
+    separations or None (fully open). Returns `classify` dicts in order.
+
+    `early_stop`: a trial whose outcome is already fixed at the end of the squeeze (`collision`,
+    `missed`, or `unstable` by then: `classify` checks them on samples up to there, before any
+    later outcome) is not stepped further (`_stops`); its dict is classified on the samples it
+    has, so the outcome is the full run's, and its measurements (lift, slip, sim_seconds) are
+    those at the stop. The one exception: a trial fixed as a collision or miss that would have
+    diverged later reads as that, not `unstable`. The other trials run on unchanged, step for
+    step (the batch's state rows carry the warm start: tests/test_rollout.py)."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
     n = len(poses)
     openings = [None] * n if openings is None else np.asarray(openings, dtype=float).reshape(n)
@@ -278,58 +331,144 @@ def run_trials(scene: Scene, poses, *, friction=None, mass_scale=None, openings=
         from .batch import unstable_result
         return [unstable_result("object diverged while settling on the table") for _ in range(n)]
     threads = max(1, int(threads))
-    datas = [mujoco.MjData(scene.model) for _ in range(threads)]
-    scratch = mujoco.MjData(scene.model)       # for preparing trials while a rollout runs
+    scratch = mujoco.MjData(scene.model)       # for preparing trials while a batch runs
     spec = int(mujoco.mjtState.mjSTATE_CTRL) | (0 if table else int(mujoco.mjtState.mjSTATE_XFRC_APPLIED))
+    phase = _schedule(scene, np.eye(3), table, scene.object_mass)[0]
+    cuts = [0, len(phase)]
+    if early_stop:
+        cuts.insert(1, int(np.flatnonzero(phase <= SQUEEZE)[-1]) + 1)
     bounds = _batches(n, batch)
     # Issue 12: one batch in flight while the next is prepared, so two slots of model copies and
     # output arrays serve every batch (fresh 20 MB outputs per batch were paid in page faults).
-    slots = [_Slot(scene, max(hi - lo for lo, hi in bounds)) for _ in range(1 if threads == 1 else 2)]
+    slots = [_Slot(scene, max(hi - lo for lo, hi in bounds), threads, cuts)
+             for _ in range(1 if threads == 1 else 2)]
 
     def prepare(lo, hi, slot):
         trials = [prepare_trial(scene, poses[i], friction[i], float(mass_scale[i]), scratch, obj_q, openings[i],
-                                slot.model(j)) for j, i in enumerate(range(lo, hi))]
+                                slot.models[j]) for j, i in enumerate(range(lo, hi))]
         control = np.array([tr.ctrl if tr.force is None else _with_force(scene, tr.ctrl, tr.force) for tr in trials])
+        slot.load(trials)
         return trials, control
 
+    def execute(slot, trials, control):
+        stop = (lambda alive, seg: _stops(scene, trials, alive, seg, cuts[1], table)) if early_stop else None
+        return slot.run(len(trials), control, spec, stop)
+
     def judge(trials, result):
-        states, sens = result
+        segments, early = result
         for j, tr in enumerate(trials):
-            rec = _record(scene, states[j], sens[j], tr.sens0, tr.state0, tr.sample_ends, tr.hand_rot,
+            if j in early:
+                out.append(early[j])
+                continue
+            parts = [(a, seg[0][_position(alive, j)], seg[1][_position(alive, j)]) for a, alive, seg in segments]
+            rec = _record(scene, parts, tr.sens0, tr.state0, tr.sample_ends, tr.hand_rot,
                           scene.object_com.copy(), table)
             out.append(classify(rec, scene.physics))
         if progress:
             progress(len(trials))
 
     out: list[dict] = []
-    if threads == 1:     # one core: everything in this thread
-        for lo, hi in bounds:
-            trials, control = prepare(lo, hi, slots[0])
-            judge(trials, mj_rollout.rollout([tr.model for tr in trials], datas[0],
-                                             np.array([tr.state0 for tr in trials]), control, control_spec=spec,
-                                             initial_warmstart=np.zeros((hi - lo, scene.model.nv)),
-                                             **slots[0].outputs(hi - lo)))
-        return out
-    # Several threads: the C++ pool steps one batch (GIL released) while this thread prepares the
-    # next and judges the previous, so the pool never waits for Python.
+    with profiler_off():
+        if threads == 1:     # one core: everything in this thread
+            for lo, hi in bounds:
+                trials, control = prepare(lo, hi, slots[0])
+                judge(trials, execute(slots[0], trials, control))
+        else:
+            _pipelined(bounds, slots, prepare, execute, judge)
+    return out
+
+
+def _pipelined(bounds, slots, prepare, execute, judge) -> None:
+    """Several threads: the batch steps one batch on its threads, the runner's among them (GIL
+    released), while this thread prepares the next and judges the previous."""
     from concurrent.futures import ThreadPoolExecutor
-    with mj_rollout.Rollout(nthread=threads) as pool, ThreadPoolExecutor(1) as runner:
-        def launch(trials, control, slot):
-            return runner.submit(pool.rollout, [tr.model for tr in trials], datas,
-                                 np.array([tr.state0 for tr in trials]), control, control_spec=spec,
-                                 initial_warmstart=np.zeros((len(trials), scene.model.nv)),
-                                 **slot.outputs(len(trials)))
+    with ThreadPoolExecutor(1) as runner:
         prev = None
         for b, (lo, hi) in enumerate(bounds):
             slot = slots[b % 2]               # the slot the batch before the previous one has left
             trials, control = prepare(lo, hi, slot)
             if prev is not None:
                 result = prev[1].result()
-            running = (trials, launch(trials, control, slot))
+            running = (trials, runner.submit(execute, slot, trials, control))
             if prev is not None:
                 judge(prev[0], result)
             prev = running
         judge(prev[0], prev[1].result())
+
+
+@contextlib.contextmanager
+def profiler_off():
+    """MuJoCo's built-in profiler (mjData.timer) off while trials step, then as it was. `import
+    mujoco` installs a native `mjcb_time`, which `mujoco.set_mjcb_time(None)` leaves in place
+    (mujoco 4.1.0), so every step reads the clock for each of its stage timers; nothing here
+    reads them (issue 12: clock_gettime was 4.6 % of a 2-thread cylinder validation's CPU
+    samples, perf). Physics never reads the timers. A process-wide pointer: two threads running
+    trials at once may leave the profiler off (timings only)."""
+    ptr = None
+    for name in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), name)))
+        if found:
+            try:
+                ptr = ctypes.c_void_p.in_dll(ctypes.CDLL(found[0]), "mjcb_time")
+            except (OSError, ValueError):
+                ptr = None
+            break
+    old = ptr.value if ptr is not None else None
+    if ptr is not None:
+        ptr.value = None
+    try:
+        yield
+    finally:
+        if ptr is not None:
+            ptr.value = old
+
+
+def _position(alive: np.ndarray, j: int) -> int | None:
+    """Where trial j sits among a segment's simulations `alive` (sorted), or None."""
+    p = int(np.searchsorted(alive, j))
+    return p if p < len(alive) and alive[p] == j else None
+
+
+def _gather(parts, idx: np.ndarray, sens: bool = True):
+    """One trial's state rows (and sensor rows, or None) at global steps `idx` (non-decreasing),
+    from the segments it ran: `parts` = [(first step, state rows, sensor rows)]."""
+    st = np.empty((len(idx), parts[0][1].shape[1]))
+    se = np.empty((len(idx), parts[0][2].shape[1])) if sens else None
+    for a, states, sensors in parts:
+        lo, hi = np.searchsorted(idx, (a, a + len(states)))
+        st[lo:hi] = states[idx[lo:hi] - a]
+        if sens:
+            se[lo:hi] = sensors[idx[lo:hi] - a]
+    return st, se
+
+
+def _stops(scene: Scene, trials, alive: np.ndarray, seg, cut: int, table: bool) -> dict:
+    """{batch position: classify dict} of the trials among `alive` whose outcome is fixed after
+    segment one (steps [0, cut): approach, close, squeeze): unstable, collision or missed, which
+    `classify` decides on those samples alone. A quick look at the contact counts and the
+    object's motion picks the trials worth classifying (the rest run on either way)."""
+    p, sl = scene.physics, scene.extra["rollout_sensors"]
+    states, sens = seg
+    ends = [(e, ph) for e, ph in trials[0].sample_ends if e <= cut]
+    idx = np.array([e - 1 for e, _ in ends])
+    approach = np.array([ph for _, ph in ends]) <= APPROACH
+    se, st = sens[:len(alive)][:, idx], states[:len(alive)][:, idx]
+    touched = (se[:, :, sl["palm"]] > 0).any(axis=(1, 2)) | (se[:, approach, sl["block"].start] > 0).any(axis=1)
+    if table:
+        touched |= (se[:, :, sl["hand_table"]] > 0).any(axis=(1, 2))
+    pads = np.minimum(se[:, -1, sl["pad_neg"]], se[:, -1, sl["pad_pos"]])[:, 0] < 0.5
+    o = 1 + scene.object_qpos
+    start = np.array([trials[j].state0[o:o + 3] for j in alive])
+    # `classify` measures the push at the approach's end (the pads may move the object after it)
+    moved = np.linalg.norm(st[:, approach, o:o + 3] - start[:, None], axis=2).max(axis=1, initial=0.0) > 0.5 * p.push_bound
+    odd = ~np.isfinite(st).all(axis=(1, 2)) | ~np.isfinite(se).all(axis=(1, 2)) | (np.diff(st[:, :, 0], axis=1) <= 0).any(axis=1)
+    out = {}
+    for k in np.flatnonzero(touched | pads | moved | odd):
+        j, tr = int(alive[k]), trials[int(alive[k])]
+        rec = _record(scene, [(0, states[k], sens[k])], tr.sens0, tr.state0, ends, tr.hand_rot, scene.object_com.copy(), table)
+        res = classify(rec, p)
+        if res["outcome"] in ("unstable", "collision", "missed"):
+            out[j] = res
     return out
 
 
@@ -348,23 +487,39 @@ def _batches(n: int, batch: int) -> list[tuple[int, int]]:
 
 
 class _Slot:
-    """Model copies and rollout output arrays for one batch in flight, reused batch after batch."""
+    """A `mujoco.batch.Batch` of `size` simulations on their own model copies, and its record
+    arrays per segment (steps cuts[s] to cuts[s + 1]), reused batch after batch."""
 
-    def __init__(self, scene: Scene, size: int):
-        self.scene, self.models = scene, []
-        nstep = len(_schedule(scene, np.eye(3), scene.protocol == "table", scene.object_mass)[0])
+    def __init__(self, scene: Scene, size: int, threads: int, cuts: list):
         m = scene.model
-        self.state = np.empty((size, nstep, mujoco.mj_stateSize(m, _STATE)))
-        self.sensordata = np.empty((size, nstep, m.nsensordata))
+        self.models = [copy.copy(m) for _ in range(size)]
+        self.batch = mj_batch.Batch(m, nsim=size, nthread=threads)
+        self.cuts = cuts
+        nstate = mujoco.mj_stateSize(m, _TIME_QPOS)
+        self.out = [(np.empty((size, b - a, nstate)), np.empty((size, b - a, m.nsensordata)))
+                    for a, b in zip(cuts[:-1], cuts[1:])]
 
-    def model(self, j: int):
-        while len(self.models) <= j:
-            self.models.append(copy.copy(self.scene.model))
-        return self.models[j]
+    def load(self, trials) -> None:
+        """The trials' models (edited in place by `prepare_trial`) and initial state rows."""
+        self.batch.set_models(self.models)
+        self.batch.state[:len(trials)] = [tr.row0 for tr in trials]
 
-    def outputs(self, size: int) -> dict:
-        """The first `size` trials' output arrays (rollout writes every step of every trial)."""
-        return {"state": self.state[:size], "sensordata": self.sensordata[:size]}
+    def run(self, n: int, control: np.ndarray, spec: int, stop=None):
+        """Step the first n simulations segment by segment; `stop(alive, (states, sens))` after a
+        segment gives {position: result} of trials not to step further. Returns the segments as
+        (first step, positions stepped, (states, sens)) and the stopped trials' results."""
+        alive, segments, early = np.arange(n), [], {}
+        for s, (a, b) in enumerate(zip(self.cuts[:-1], self.cuts[1:])):
+            if not len(alive):
+                break
+            st, se = (x[:len(alive)] for x in self.out[s])
+            self.batch.rollout(b - a, control[alive, a:b], control_spec=spec, record=_RECORD, ids=alive,
+                               out={_TIME_QPOS: st, "sensordata": se})
+            segments.append((a, alive, (st, se)))
+            if stop is not None and s + 2 < len(self.cuts):
+                early.update(stop(alive, (st, se)))
+                alive = np.array([j for j in alive if j not in early], dtype=int)
+        return [(a, al, (st, se)) for a, al, (st, se) in segments], early
 
 
 def _initial_with(scene, model, data, pose, obj_q, opening=None):

@@ -205,7 +205,8 @@ def _runner(obj, gripper, physics, protocol, config, progress):
     if config.engine in ("rollout", "warp"):
         from .rollout import build_rollout_scene, run_trials
         # the rollout engine reads the poses from its recorded states; Warp reads frame sensors
-        scene = build_rollout_scene(obj, gripper, physics, protocol, frame_sensors=config.engine == "warp")
+        scene = build_rollout_scene(obj, gripper, physics, protocol, frame_sensors=config.engine == "warp",
+                                    sample_sensors=config.engine == "rollout")
         if config.engine == "warp":
             from .warp_batch import run_trials_warp
 
@@ -216,8 +217,9 @@ def _runner(obj, gripper, physics, protocol, config, progress):
             return run
 
         def run(poses, friction, mass_scale, openings):
+            # only the outcome is kept: trials already failed after the squeeze stop there (exact)
             res = run_trials(scene, poses, friction=friction, mass_scale=mass_scale, openings=openings,
-                             threads=config.threads, progress=progress)
+                             threads=config.threads, progress=progress, early_stop=True)
             return [r["outcome"] for r in res]
         return run
     from .batch import trial_result
