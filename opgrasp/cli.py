@@ -350,10 +350,12 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
         val = validate(job.grasps, obj, job.gripper, config, protocol=protocol, progress=bar.update)
     finally:
         bar.close()
-    best = val.robust_success[val.order[:min(5, len(val.trials))]]
+    head = [int(i) for i in val.kept_order()[:5] if i < len(val.trials)]
+    dropped = 0 if val.rejected is None else int(val.rejected.sum())
     print(f"validated {len(val.trials)} candidates x {config.trials} perturbed trials ({protocol}): "
-          f"{int(val.outcomes[:, 0].sum())}/{int(val.trials.sum())} lifted; robust success of the new top 5: "
-          + ", ".join(f"{r:.2f}" for r in best))
+          f"{int(val.outcomes[:, 0].sum())}/{int(val.trials.sum())} lifted; {dropped} dropped (perturbed trials "
+          f"below {config.reject_below}); robust success of the new top 5: "
+          + ", ".join(f"{r:.2f}" for r in val.robust_success[head]))
     return annotate_grasp_file(data, val)
 
 
