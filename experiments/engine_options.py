@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from opgrasp.machine import machine_info
+from opgrasp.planner.grasps import write_json_atomic
 
 _D = mujoco.mjtDisableBit
 VARIANTS = {
@@ -92,9 +93,8 @@ def main(argv=None) -> dict:
            "k": args.k, "n": args.n, "rounds": args.rounds, "load_before": os.getloadavg(),
            "objects": {ref: bench_options(ref, args.k, args.n, args.rounds, names) for ref in args.objects.split(",")}}
     out["load_after"] = os.getloadavg()
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1) + "\n")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(args.out, out)
     return out
 
 

@@ -96,8 +96,9 @@ def main(argv=None) -> int:
         report[f"sweep:{f.name}"] = sweep(sub)
     print(json.dumps({k: report[k] for k in ("grasps", "by_level", "sweep")}, indent=1))
     if args.output:
+        from opgrasp.planner.grasps import write_json_atomic
         args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(json.dumps(report, indent=1) + "\n")
+        write_json_atomic(args.output, report)
     return 0
 
 

@@ -110,7 +110,7 @@ def test_reject_rule_reads_only_the_perturbed_trials_and_keeps_an_objects_last_g
         ValidationConfig(reject_below=1.5)
 
 
-def test_rejected_grasps_leave_the_grasp_list_and_are_recorded(monkeypatch):
+def test_rejected_grasps_leave_the_grasp_list_and_are_recorded():
     from opgrasp.sim import validate as vmod
     g = grasps([0.0, 0.13, 0.002, 0.004])
     # the 13 cm off-centre grasp slips whatever the draw (see BAR); the others hold
