@@ -21,6 +21,12 @@ capacity is > 100 contact time constants (solref 4 ms), so quasi-static, and kee
 the speed threshold separates slip from creep cleanly.
 
     python -m opgrasp.experiments.slip [-o experiments/results/contact/slip.json]
+    python -m opgrasp.experiments.slip --sweep noslip_iterations=0,1,3 --sweep impratio=10,30,100
+        [-o experiments/results/contact/stiff_friction.json]
+
+`--sweep FIELD=V,V,...`: the same rig, square and at a 2 deg tilt (`tilted`), under each value of a
+PhysicsConfig field (why noslip and impratio stay as they are: both remove creep, and both leave a
+tilted pad about half its friction in MuJoCo 4.1.0; experiments/results/contact/README.md).
 """
 from __future__ import annotations
 
@@ -114,6 +120,38 @@ def slip_load(obj, gripper, pose, load: str, capacity: float, physics: PhysicsCo
     return {"slip_load": None, "capacity": capacity, "ratio": None, "pad_contacts": pads, "creep_m": creep}
 
 
+def tilted(deg_y: float, deg_x: float = 0.0, grasp: np.ndarray = GRASP) -> np.ndarray:
+    """`grasp` turned about the hand's own y (the pads' faces tilt along their length), then x."""
+    cy, sy = np.cos(np.radians(deg_y)), np.sin(np.radians(deg_y))
+    cx, sx = np.cos(np.radians(deg_x)), np.sin(np.radians(deg_x))
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    out = grasp.copy()
+    out[:3, :3] = grasp[:3, :3] @ ry @ rx
+    return out
+
+
+def sweep_rows(gripper, field: str, values, tilts=(0.0, 2.0), objects=("primitive box", "scanned box 0.5 mm")) -> list[dict]:
+    """Slip loads (torque and pull, as ratios of the analytic capacities; None: held to twice the
+    capacity) per value of PhysicsConfig's `field`, object and tilt."""
+    mu, force = 1.0, float(gripper.max_grip_force)
+    a, b = gripper.finger_width, gripper.finger_length
+    caps = {"torque": torsion_capacity(mu, force, a, b), "pull": 2 * mu * force}
+    rigs, rows = rig_objects(), []
+    for value in values:
+        physics = PhysicsConfig(**{field: value})
+        for name in objects:
+            for deg in tilts:
+                row = {field: value, "object": name, "tilt_deg": deg}
+                for load, cap in caps.items():
+                    r = slip_load(rigs[name], gripper, tilted(deg), load, cap, physics,
+                                  r_bar=mean_radius(a, b) if load == "torque" else None)
+                    row[f"{load}_ratio"] = r["ratio"]
+                rows.append(row)
+                print(row, flush=True)
+    return rows
+
+
 def rig_objects() -> dict:
     """The rig's objects: the box as a primitive, as a scanned mesh (seeded normal noise on a 4 mm
     triangulation; 0.2 mm stays one hull, 0.5 mm goes to coacd), and with a 30 mm hole along the
@@ -142,9 +180,28 @@ def main(argv=None) -> dict:
     from opgrasp.planner.gripper import load_gripper
     from opgrasp.sim.scene import convex_parts
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-o", "--out", default="experiments/results/contact/slip.json")
+    ap.add_argument("-o", "--out", default=None)
+    ap.add_argument("--sweep", action="append", default=[], metavar="FIELD=V,V",
+                    help="a PhysicsConfig field and its values (e.g. noslip_iterations=0,3): the tilt sweep only")
     args = ap.parse_args(argv)
     gripper = load_gripper()
+    if args.sweep:
+        from opgrasp.planner.grasps import write_json_atomic
+        sweeps = {}
+        for item in args.sweep:
+            field, _, values = item.partition("=")
+            kind = type(getattr(PhysicsConfig(), field, None))
+            if kind not in (int, float) or not values:
+                raise SystemExit(f"error: --sweep takes a numeric PhysicsConfig field and values, e.g. "
+                                 f"noslip_iterations=0,3; got {item!r}")
+            try:
+                sweeps[field] = sweep_rows(gripper, field, [kind(v) for v in values.split(",")])
+            except ValueError:
+                raise SystemExit(f"error: --sweep {field} takes {kind.__name__} values, got {values!r}") from None
+        result = {"sweeps": sweeps, "mujoco": mujoco.__version__, "machine": machine_info()}
+        write_json_atomic(args.out or "experiments/results/contact/stiff_friction.json", result)
+        return result
+    args.out = args.out or "experiments/results/contact/slip.json"
     mu, force = 1.0, float(gripper.max_grip_force)
     a, b = gripper.finger_width, gripper.finger_length
     torque, pull = torsion_capacity(mu, force, a, b), 2 * mu * force

@@ -28,7 +28,10 @@ class PhysicsConfig:
     integrator: str = "implicitfast"    # tuning guide; the engine default Euler is called "unfortunate"
     cone: str = "elliptic"              # elliptic + impratio 10: 10x less creep than pyramidal (notes §1)
     impratio: float = 10.0              # Menagerie 2F-85, DexGraspBench
-    noslip_iterations: int = 0          # 0: noslip costs 1.4-5x; creep at impratio 10 is ~0.13 mm/s
+    # 0: creep at impratio 10 is ~0.13 mm/s (notes §1). noslip 3 removes it (pebbles lift) but leaves a
+    # 2-deg tilted pad 0.48 of its pull capacity against 0.88 (impratio 100 the same), and costs
+    # 1.1-1.3x: not the default (experiments/results/contact/README.md, tests/test_tilted_pads.py).
+    noslip_iterations: int = 0
     # MuJoCo's constraint islands (on by default since 3.3.6): a scene has one hand and one object,
     # which touch in every step that matters, so island discovery is overhead. Off (mjDSBL_ISLAND)
     # measured 2.3-2.5 % less CPU per L-bracket trial (mujoco 4.1.0, 160 trials, outcomes identical,

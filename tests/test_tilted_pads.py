@@ -8,23 +8,12 @@ square to the face hold 0.96 x 0.593 N m in this simulator (tests/test_slip.py).
 import numpy as np
 import pytest
 
-from opgrasp.experiments.slip import GRASP, mean_radius, rig_objects, slip_load, torsion_capacity
+from opgrasp.experiments.slip import mean_radius, rig_objects, slip_load, tilted, torsion_capacity
 from opgrasp.planner.gripper import load_gripper
 from opgrasp.planner.objects import load_builtin
 from opgrasp.sim import PhysicsConfig, build_scene, classify, run_trial
 
 GRIPPER = load_gripper()
-
-
-def _tilted(deg_y: float, deg_x: float = 0.0) -> np.ndarray:
-    """The from-above grasp turned about the hand's own y (pads' faces tilt along their length), then x."""
-    cy, sy = np.cos(np.radians(deg_y)), np.sin(np.radians(deg_y))
-    cx, sx = np.cos(np.radians(deg_x)), np.sin(np.radians(deg_x))
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    out = GRASP.copy()
-    out[:3, :3] = GRASP[:3, :3] @ ry @ rx
-    return out
 
 
 def test_pad_points_stand_proud_by_more_than_their_penetration_only():
@@ -58,6 +47,18 @@ def test_a_2_deg_tilted_pad_holds_more_torque_than_with_points_half_a_millimetre
     a, b, f = GRIPPER.finger_width, GRIPPER.finger_length, GRIPPER.max_grip_force
     cap, r_bar = torsion_capacity(1.0, f, a, b), mean_radius(a, b)
     box = rig_objects()["primitive box"]
-    now = slip_load(box, GRIPPER, _tilted(2.0), "torque", cap, PhysicsConfig(), r_bar=r_bar)
-    old = slip_load(box, GRIPPER, _tilted(2.0), "torque", cap, PhysicsConfig(pad_point_protrusion=0.0005), r_bar=r_bar)
+    now = slip_load(box, GRIPPER, tilted(2.0), "torque", cap, PhysicsConfig(), r_bar=r_bar)
+    old = slip_load(box, GRIPPER, tilted(2.0), "torque", cap, PhysicsConfig(pad_point_protrusion=0.0005), r_bar=r_bar)
     assert now["ratio"] >= 0.4 and old["ratio"] <= 0.3, (now, old)     # measured 0.44 and 0.24
+
+
+def test_noslip_leaves_a_2_deg_tilted_pad_less_friction_which_is_why_the_default_is_off():
+    """MuJoCo's noslip removes creep (experiments/creep_check.py) but, in MuJoCo 4.1.0, a pad tilted
+    2 deg then slips under about half the pull a square pad holds (0.48 against 0.88 of 2 mu F
+    without it; experiments/results/contact/stiff_friction.json). If a MuJoCo release changes this,
+    this test fails: then measure noslip as the default again (PhysicsConfig.noslip_iterations)."""
+    f = GRIPPER.max_grip_force
+    box = rig_objects()["primitive box"]
+    pull = {ns: slip_load(box, GRIPPER, tilted(2.0), "pull", 2 * f, PhysicsConfig(noslip_iterations=ns))["ratio"]
+            for ns in (0, 3)}
+    assert pull[0] >= 0.8 and pull[3] <= 0.6, pull
