@@ -125,8 +125,11 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    validate_trials: int = 8, validate_max: int | None = None,
                    validate_nominal: str = "gate", eval_perturbations: int | None = None,
                    eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
-                   validate_reject: float | None = None) -> dict:
+                   validate_reject: float | None = None, planner_set: dict | None = None) -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
+
+    planner_set : {PlannerConfig field: value} over the preset (paper planner only; SI, as the
+        files write them), e.g. {"support_margin": 0.004}; stored as `planner_set`.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
         it): the paper planner's `support_plane`, the baseline's `table_z`. None: on for `table`.
@@ -151,13 +154,18 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise OpgraspError(f"--scale must be a finite number > 0, got {scale}")
     support = protocol == "table" if support is None else bool(support)
-    config = planner_config(planner, seed=int(seed), support=support, preset=preset)
+    planner_set = dict(planner_set or {})
+    if planner_set and planner != "paper":
+        raise OpgraspError("planner settings (planner_set) apply to the paper planner only")
+    config = planner_config(planner, seed=int(seed), support=support, preset=preset, overrides=planner_set)
     out = {"planner": planner, "preset": preset if planner == "paper" else None, "protocol": protocol,
            "top": top, "sample": sample, "seed": int(seed),
            "gripper": gripper, "support": support, "scale": scale,
            "sampling": {**config_to_dict(SamplingConfig()), "points_count": None},
            "planner_config": config_to_dict(config),
            "physics": physics_dict(resolve(None, load_gripper(gripper)))}
+    if planner_set:
+        out["planner_set"] = planner_set
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
         from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
@@ -193,15 +201,22 @@ def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
     return row, {"config": settings["heldout"], "index": head.tolist(), "lifted": lifted.sum(axis=1).tolist()}
 
 
-def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday"):
-    """The PlannerConfig (paper; `preset` everyday: PlannerConfig(), paper: PlannerConfig.paper()) or
-    AntipodalConfig (baseline, with the preset's pre-grasp margin) of a batch; the table is z = 0."""
+def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday",
+                   overrides: dict | None = None):
+    """The PlannerConfig (paper; `preset` everyday: PlannerConfig(), paper: PlannerConfig.paper(),
+    then `overrides`) or AntipodalConfig (baseline, with the preset's pre-grasp margin) of a batch;
+    the table is z = 0."""
     from opgrasp.planner.antipodal import AntipodalConfig
     from opgrasp.planner.config import PlannerConfig
     if planner == "paper":
         base = PlannerConfig.paper() if preset == "paper" else PlannerConfig()
-        return dataclasses.replace(base, seed=seed,
-                                   support_plane=(0.0, 0.0, 1.0, 0.0) if support else None)
+        fields = {f.name for f in dataclasses.fields(PlannerConfig)}
+        bad = sorted(set(overrides or {}) - (fields - {"seed", "support_plane"}))
+        if bad:
+            raise OpgraspError(f"planner setting(s) {', '.join(bad)} cannot be set here: name PlannerConfig fields "
+                               "other than seed and support_plane (the batch's seed and support set those)")
+        return dataclasses.replace(base, seed=seed, support_plane=(0.0, 0.0, 1.0, 0.0) if support else None,
+                                   **(overrides or {}))
     # The baseline approaches at the pre-grasp opening under the same rule as the paper planner's
     # preset (everyday: width + 20 mm where that clears; paper: fully open), so both meet the
     # simulator with the same opening protocol (issue 9).
@@ -232,7 +247,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
                                  "points_count": settings["sampling"]["points_count"] or obj.points_count
                                  or SamplingConfig().points_count})
     config = planner_config(settings["planner"], seed=seed, support=settings["support"],
-                            preset=settings.get("preset", "everyday"))
+                            preset=settings.get("preset", "everyday"), overrides=settings.get("planner_set"))
     if settings["planner"] == "antipodal":   # its preset is not stored; its pre-grasp margin is
         config = dataclasses.replace(config, pregrasp_margin=settings["planner_config"].get("pregrasp_margin"))
     error = None
@@ -458,7 +473,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
               validate_nominal: str = "gate", eval_perturbations: int | None = None,
               eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
-              validate_reject: float | None = None) -> dict:
+              validate_reject: float | None = None, planner_set: dict | None = None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -478,6 +493,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         `validate_nominal` gate / count / off: ValidationConfig.nominal; `validate_reject`:
         ValidationConfig.reject_below (None: its default)
     preset : the paper planner's PlannerConfig: everyday (default) or paper (PlannerConfig.paper())
+    planner_set : {PlannerConfig field: value} over the preset (SI; paper planner only), stored in
+        every file as `planner_set`, e.g. {"support_margin": 0.004} for a sweep.
     eval_perturbations : M; also run the simulated top 10 under M fresh perturbations (the
         validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
         differ from the validation's seed): rows gain heldout_top1 / heldout_top10, an out-of-sample
@@ -495,7 +512,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
                               validate_trials=validate_trials, validate_max=validate_max,
                               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
                               eval_seed=eval_seed, eval_noise=eval_noise, preset=preset,
-                              validate_reject=validate_reject)
+                              validate_reject=validate_reject, planner_set=planner_set)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:

@@ -294,3 +294,25 @@ def test_compare_passes_the_preset_to_the_paper_planner_only(tmp_path, capsys):
     assert paper["preset"] == "paper" and paper["planner_config"]["pregrasp_margin"] is None
     assert base["preset"] is None
     assert json.loads((out / "paper" / "summary.json").read_text())["overall"]["candidates"] == 0   # fully open
+
+
+def test_planner_settings_over_the_preset_are_applied_recorded_and_checked(tmp_path):
+    """The phone lies flat (9 mm): its grasps are backed off until the hand clears the table by
+    `support_margin`, so the setting shows in every grasp's lowest hand point."""
+    from opgrasp.planner.gripper import load_gripper
+    from opgrasp.planner.search import hand_heights
+    lowest = {}
+    for margin in (None, 0.006):
+        out = tmp_path / f"m{margin}"
+        run_batch(["everyday:phone"], out, top=1, planner_set=None if margin is None else {"support_margin": margin})
+        data, grasps = read_grasp_file(out / "phone.grasps.json")
+        assert len(grasps) > 0
+        lowest[margin] = hand_heights(grasps.poses, load_gripper(), np.array([0.0, 0.0, 1.0]), grasps.openings).min()
+        settings = json.loads((out / "summary.json").read_text())["settings"]
+        assert settings.get("planner_set") == (None if margin is None else {"support_margin": margin})
+        assert data["planner"]["support_margin"] == pytest.approx(0.002 if margin is None else margin)
+    assert 0.002 <= lowest[None] < 0.004 and lowest[0.006] >= 0.006 - 1e-6, lowest
+    with pytest.raises(OpgraspError, match="planner setting.s. seed, voxel_size_mm cannot be set here"):
+        run_batch(["everyday:phone"], tmp_path / "bad", planner_set={"voxel_size_mm": 3, "seed": 1})
+    with pytest.raises(OpgraspError, match="paper planner only"):
+        run_batch(["everyday:phone"], tmp_path / "bad", planner="antipodal", planner_set={"support_margin": 0.004})
