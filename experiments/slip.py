@@ -23,9 +23,10 @@ the speed threshold separates slip from creep cleanly.
     python -m opgrasp.experiments.slip [-o experiments/results/contact/slip.json]
     python -m opgrasp.experiments.slip --sweep noslip_iterations=0,1,3 --sweep impratio=10,30,100
         [-o experiments/results/contact/stiff_friction.json]
+    python -m opgrasp.experiments.slip --sweep torsional=0.001,0.002,0.003,0.005 -o experiments/results/contact/torsional.json
 
 `--sweep FIELD=V,V,...`: the same rig, square and at a 2 deg tilt (`tilted`), under each value of a
-PhysicsConfig field (why noslip and impratio stay as they are: both remove creep, and both leave a
+numeric PhysicsConfig field, or `torsional` (the pads' torsional coefficient, friction[1], m) (why noslip and impratio stay as they are: both remove creep, and both leave a
 tilted pad about half its friction in MuJoCo 4.1.0; experiments/results/contact/README.md).
 """
 from __future__ import annotations
@@ -131,15 +132,18 @@ def tilted(deg_y: float, deg_x: float = 0.0, grasp: np.ndarray = GRASP) -> np.nd
     return out
 
 
-def sweep_rows(gripper, field: str, values, tilts=(0.0, 2.0), objects=("primitive box", "scanned box 0.5 mm")) -> list[dict]:
+def sweep_rows(gripper, field: str, values, tilts=(0.0, 2.0),
+               objects=("primitive box", "scanned box 0.5 mm", "holed box")) -> list[dict]:
     """Slip loads (torque and pull, as ratios of the analytic capacities; None: held to twice the
     capacity) per value of PhysicsConfig's `field`, object and tilt."""
     mu, force = 1.0, float(gripper.max_grip_force)
     a, b = gripper.finger_width, gripper.finger_length
     caps = {"torque": torsion_capacity(mu, force, a, b), "pull": 2 * mu * force}
     rigs, rows = rig_objects(), []
+    base = PhysicsConfig()
     for value in values:
-        physics = PhysicsConfig(**{field: value})
+        physics = (PhysicsConfig(friction=(base.friction[0], value, base.friction[2])) if field == "torsional"
+                   else PhysicsConfig(**{field: value}))
         for name in objects:
             for deg in tilts:
                 row = {field: value, "object": name, "tilt_deg": deg}
@@ -190,9 +194,9 @@ def main(argv=None) -> dict:
         sweeps = {}
         for item in args.sweep:
             field, _, values = item.partition("=")
-            kind = type(getattr(PhysicsConfig(), field, None))
+            kind = float if field == "torsional" else type(getattr(PhysicsConfig(), field, None))
             if kind not in (int, float) or not values:
-                raise SystemExit(f"error: --sweep takes a numeric PhysicsConfig field and values, e.g. "
+                raise SystemExit(f"error: --sweep takes a numeric PhysicsConfig field (or torsional) and values, e.g. "
                                  f"noslip_iterations=0,3; got {item!r}")
             try:
                 sweeps[field] = sweep_rows(gripper, field, [kind(v) for v in values.split(",")])
