@@ -125,11 +125,14 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    validate_trials: int = 8, validate_max: int | None = None,
                    validate_nominal: str = "gate", eval_perturbations: int | None = None,
                    eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
-                   validate_reject: float | None = None, planner_set: dict | None = None) -> dict:
+                   validate_reject: float | None = None, planner_set: dict | None = None,
+                   physics_set: dict | None = None) -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     planner_set : {PlannerConfig field: value} over the preset (paper planner only; SI, as the
         files write them), e.g. {"support_margin": 0.004}; stored as `planner_set`.
+    physics_set : {PhysicsConfig field: value} over the default physics (SI), e.g. {"friction":
+        (1.0, 0.002, 1e-4)}; the resolved physics is stored as always, the overrides as `physics_set`.
 
     support : both planners know the table the object stands on (z = 0, where the simulator puts
         it): the paper planner's `support_plane`, the baseline's `table_z`. None: on for `table`.
@@ -163,9 +166,11 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
            "gripper": gripper, "support": support, "scale": scale,
            "sampling": {**config_to_dict(SamplingConfig()), "points_count": None},
            "planner_config": config_to_dict(config),
-           "physics": physics_dict(resolve(None, load_gripper(gripper)))}
+           "physics": physics_dict(resolve(batch_physics(physics_set), load_gripper(gripper)))}
     if planner_set:
         out["planner_set"] = planner_set
+    if physics_set:
+        out["physics_set"] = {k: list(v) if isinstance(v, tuple) else v for k, v in physics_set.items()}
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
         from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
@@ -199,6 +204,19 @@ def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
     row = {"heldout_top1": float(lifted[0].mean()) if len(head) and head[0] == 0 else None,
            "heldout_top10": float(lifted.mean()) if len(head) else None, "heldout_trials": int(lifted.size)}
     return row, {"config": settings["heldout"], "index": head.tolist(), "lifted": lifted.sum(axis=1).tolist()}
+
+
+def batch_physics(overrides: dict | None):
+    """The default PhysicsConfig with `overrides` (a batch's `physics_set`; lists become tuples), or
+    None (the default) without any; a field PhysicsConfig does not have is one clear error."""
+    if not overrides:
+        return None
+    from opgrasp.sim.config import PhysicsConfig
+    fields = {f.name for f in dataclasses.fields(PhysicsConfig)}
+    bad = sorted(set(overrides) - fields)
+    if bad:
+        raise OpgraspError(f"physics setting(s) {', '.join(bad)} unknown: name PhysicsConfig fields (e.g. friction, grip_force)")
+    return PhysicsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
 
 
 def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday",
@@ -271,7 +289,7 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     support_plane = (getattr(config, "support_plane", None)
                      or ((0.0, 0.0, 1.0, config.table_z) if getattr(config, "table_z", None) is not None else None))
     grasp_file = grasp_file_dict(grasps, obj.to_dict(), gripper.to_dict(), planner_info, stats, support_plane)
-    physics = resolve(None, gripper)
+    physics = resolve(batch_physics(settings.get("physics_set")), gripper)
     validate_seconds, validated = None, {}
     if settings.get("validate") and len(grasps) and error is None:
         from opgrasp.sim.validate import ValidationConfig, annotate_grasp_file, reorder, validate
@@ -473,7 +491,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               validate: int | None = None, validate_trials: int = 8, validate_max: int | None = None,
               validate_nominal: str = "gate", eval_perturbations: int | None = None,
               eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
-              validate_reject: float | None = None, planner_set: dict | None = None) -> dict:
+              validate_reject: float | None = None, planner_set: dict | None = None,
+              physics_set: dict | None = None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -495,6 +514,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
     preset : the paper planner's PlannerConfig: everyday (default) or paper (PlannerConfig.paper())
     planner_set : {PlannerConfig field: value} over the preset (SI; paper planner only), stored in
         every file as `planner_set`, e.g. {"support_margin": 0.004} for a sweep.
+    physics_set : {PhysicsConfig field: value} over the default physics (SI), e.g. {"friction":
+        (1.0, 0.002, 1e-4)}: validation, the trials and the held-out draws all run with it.
     eval_perturbations : M; also run the simulated top 10 under M fresh perturbations (the
         validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
         differ from the validation's seed): rows gain heldout_top1 / heldout_top10, an out-of-sample
@@ -512,7 +533,7 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
                               validate_trials=validate_trials, validate_max=validate_max,
                               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
                               eval_seed=eval_seed, eval_noise=eval_noise, preset=preset,
-                              validate_reject=validate_reject, planner_set=planner_set)
+                              validate_reject=validate_reject, planner_set=planner_set, physics_set=physics_set)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:

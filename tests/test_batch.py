@@ -316,3 +316,17 @@ def test_planner_settings_over_the_preset_are_applied_recorded_and_checked(tmp_p
         run_batch(["everyday:phone"], tmp_path / "bad", planner_set={"voxel_size_mm": 3, "seed": 1})
     with pytest.raises(OpgraspError, match="paper planner only"):
         run_batch(["everyday:phone"], tmp_path / "bad", planner="antipodal", planner_set={"support_margin": 0.004})
+
+
+def test_physics_settings_over_the_default_run_every_trial_and_are_recorded(tmp_path):
+    out = tmp_path / "tors"
+    run_batch(["builtin:box"], out, top=1, physics_set={"friction": (1.0, 0.002, 1e-4)})
+    settings = json.loads((out / "summary.json").read_text())["settings"]
+    assert settings["physics_set"] == {"friction": [1.0, 0.002, 1e-4]}
+    assert settings["physics"]["friction"] == [1.0, 0.002, 1e-4]
+    results = json.loads((out / "box.results.json").read_text())
+    assert results["physics"]["friction"] == [1.0, 0.002, 1e-4]       # what the trials ran with
+    with pytest.raises(OpgraspError, match="physics setting.s. grip unknown"):
+        run_batch(["builtin:box"], tmp_path / "bad", physics_set={"grip": 10})
+    with pytest.raises(OpgraspError, match="settings"):                   # a resume with other physics is refused
+        run_batch(["builtin:box"], out, top=1)
