@@ -8,6 +8,7 @@ threshold only removes grasps, so the all-grasps share of the planner with the t
 share of the rows the test keeps: `sweep` scores thresholds offline from these rows.
 
     python -m opgrasp.experiments.hold_study SET -o ROWS.json.gz       # plan + simulate
+        [--torsional R]       (the pads' torsional coefficient, m, PhysicsConfig.friction[1]; default its own)
     python -m opgrasp.experiments.hold_study --sweep ROWS.json.gz [...] # thresholds, offline
 
 Rows kept in experiments/results/accept/ (README.md there says how each was made).
@@ -27,7 +28,7 @@ THRESHOLDS = (0, 1, 2, 3, 5, 7, 10, 15, 20, 30, 50)
 KEEPS = (1, 3, 5, 10)
 
 
-def object_rows(name: str, obj, seed: int = 0) -> list[dict]:
+def object_rows(name: str, obj, seed: int = 0, torsional: float | None = None) -> list[dict]:
     """One row per accepted grasp of `obj` (file order), with its simulated outcome."""
     from opgrasp.batch import planner_config
     from opgrasp.planner.config import SamplingConfig
@@ -54,7 +55,10 @@ def object_rows(name: str, obj, seed: int = 0) -> list[dict]:
     friction = config.friction * gripper.max_grip_force
     radius = np.sqrt(c.areas[i].min(axis=1) / np.pi)
     weight = obj.mass * GRAVITY
-    trials = simulate(g, obj, gripper, resolve(None, gripper), protocol="table")
+    physics = resolve(None, gripper)
+    if torsional is not None:
+        physics = dataclasses.replace(physics, friction=(physics.friction[0], torsional, physics.friction[2]))
+    trials = simulate(g, obj, gripper, physics, protocol="table")
     rows = []
     for k, t in enumerate(trials):
         rows.append({"object": name, "rank": k, "mass": float(obj.mass), "hold": float(res.hold[k]),
@@ -68,17 +72,17 @@ def object_rows(name: str, obj, seed: int = 0) -> list[dict]:
     return rows
 
 
-def run(spec: str, out: str, seed: int = 0) -> None:
+def run(spec: str, out: str, seed: int = 0, torsional: float | None = None) -> None:
     from opgrasp.batch import _load, resolve_objects
     from opgrasp.planner.grasps import write_json_atomic
     rows = []
     t0 = time.perf_counter()
     for name, ref in resolve_objects(spec):
-        these = object_rows(name, _load(ref, None), seed)
+        these = object_rows(name, _load(ref, None), seed, torsional)
         rows += these
         ok = sum(r["success"] for r in these)
         print(f"{name}: {ok}/{len(these)} lifted ({time.perf_counter() - t0:.0f} s)", flush=True)
-    data = {"set": spec, "seed": seed, "rows": rows}
+    data = {"set": spec, "seed": seed, "torsional": torsional, "rows": rows}
     if str(out).endswith(".gz"):
         with gzip.open(out, "wt") as fh:
             json.dump(data, fh)
@@ -134,13 +138,16 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--out")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sweep", nargs="+")
+    ap.add_argument("--torsional", type=float, default=None, help="pads' torsional coefficient, m (default: the physics')")
     a = ap.parse_args(argv)
+    if a.torsional is not None and a.torsional < 0:
+        raise SystemExit("error: --torsional must be >= 0 (metres)")
     if a.sweep:
         for r in sweep(a.sweep):
             print(f"{r['file']} keep {r['keep']:2d} t {r['threshold']:4g}: grasps {r['grasps']:5d} "
                   f"mean {100 * r['mean']:.1f} pooled {100 * r['pooled']:.1f}")
         return 0
-    run(a.spec[0], a.out, a.seed)
+    run(a.spec[0], a.out, a.seed, a.torsional)
     return 0
 
 
