@@ -168,9 +168,9 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
            "planner_config": config_to_dict(config),
            "physics": physics_dict(resolve(batch_physics(physics_set), load_gripper(gripper)))}
     if planner_set:
-        out["planner_set"] = planner_set
+        out["planner_set"] = _plain(planner_set)
     if physics_set:
-        out["physics_set"] = {k: list(v) if isinstance(v, tuple) else v for k, v in physics_set.items()}
+        out["physics_set"] = _plain(physics_set)
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
         from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
@@ -206,6 +206,16 @@ def heldout_row(scene, grasps, index, settings: dict) -> tuple[dict, dict]:
     return row, {"config": settings["heldout"], "index": head.tolist(), "lifted": lifted.sum(axis=1).tolist()}
 
 
+def _plain(overrides: dict) -> dict:
+    """Overrides as the files store them (tuples as lists), so a resumed batch compares equal."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()}
+
+
+def _tuples(overrides: dict | None) -> dict:
+    """Overrides as the configs take them (lists from a file back to tuples)."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in (overrides or {}).items()}
+
+
 def batch_physics(overrides: dict | None):
     """The default PhysicsConfig with `overrides` (a batch's `physics_set`; lists become tuples), or
     None (the default) without any; a field PhysicsConfig does not have is one clear error."""
@@ -215,8 +225,9 @@ def batch_physics(overrides: dict | None):
     fields = {f.name for f in dataclasses.fields(PhysicsConfig)}
     bad = sorted(set(overrides) - fields)
     if bad:
-        raise OpgraspError(f"physics setting(s) {', '.join(bad)} unknown: name PhysicsConfig fields (e.g. friction, grip_force)")
-    return PhysicsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
+        raise OpgraspError(f"physics setting(s) {', '.join(bad)} unknown: name PhysicsConfig fields "
+                           "(e.g. friction, grip_force)")
+    return PhysicsConfig(**_tuples(overrides))
 
 
 def planner_config(planner: str, *, seed: int, support: bool, preset: str | None = "everyday",
@@ -234,7 +245,7 @@ def planner_config(planner: str, *, seed: int, support: bool, preset: str | None
             raise OpgraspError(f"planner setting(s) {', '.join(bad)} cannot be set here: name PlannerConfig fields "
                                "other than seed and support_plane (the batch's seed and support set those)")
         return dataclasses.replace(base, seed=seed, support_plane=(0.0, 0.0, 1.0, 0.0) if support else None,
-                                   **(overrides or {}))
+                                   **_tuples(overrides))
     # The baseline approaches at the pre-grasp opening under the same rule as the paper planner's
     # preset (everyday: width + 20 mm where that clears; paper: fully open), so both meet the
     # simulator with the same opening protocol (issue 9).
