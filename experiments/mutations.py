@@ -47,7 +47,7 @@ MUTATIONS = (
     Mutation("palm_check_off", "the palm and plate clearance check is skipped (code, whatever the config says)",
              "planner/search.py", "    if config.check_palm:\n", "    if False:  # mutation: palm check off\n"),
     Mutation("friction_halved", "the simulator's sliding friction 1.0 becomes 0.5",
-             "sim/config.py", "friction: tuple = (1.0, 0.001, 1e-4)", "friction: tuple = (0.5, 0.001, 1e-4)",
+             "sim/config.py", "friction: tuple = (1.0, 0.002, 1e-4)", "friction: tuple = (0.5, 0.002, 1e-4)",
              required=False),
     Mutation("validation_off", "simulation-validated ranking is bypassed (the planner's order is used)",
              "experiments/regression.py", "VALIDATE = True", "VALIDATE = False", requires="sim/validate.py"),

@@ -146,13 +146,14 @@ class PlannerConfig:
     # 60 random_urdfs objects (seed 1, not the compare's everyday set) at 600 and at 2,400 kg/m^3,
     # every accepted grasp simulated once (table; experiments/hold_study.py, 18,470 grasps) as the
     # margin from which every bin lifts at least the validator's 0.75 success bar: with the area
-    # model's margin 5 ([4, 5): 0.74, [5, 7): 0.81); with the curvature-aware one
-    # (`hold_curvature`, experiments/curv_study.py) 3 ([1, 3): 0.46, [3, 4): 0.77, [4, 5): 0.85):
-    # set 3 with `hold_curvature` on.
+    # model's margin 4 at the pads' torsional coefficient 0.002 m ([3, 4): 0.70, [4, 5): 0.79; it was 5
+    # at 0.001 m: [4, 5) 0.74, [5, 7) 0.81); with the curvature-aware one (`hold_curvature`,
+    # experiments/curv_study.py, at 0.001 m) 3 ([1, 3): 0.46, [3, 4): 0.77, [4, 5): 0.85): set 3
+    # with `hold_curvature` on.
     # Applied only as measured: with the object's own mass (not a bare cloud's density estimate)
     # and a support plane (gravity's lever; without one the margin takes the worst direction's and
     # only ranks).
-    min_hold_margin: float | None = 5.0
+    min_hold_margin: float | None = 4.0
     # Where fewer candidates pass, the best-predicted others (highest margin) stay up to this many
     # in all, flagged fallback (ranked last), so no object loses its grasps to the test: 20, the
     # validator's first chunk (ValidationConfig.top), so the test never shortens what validation

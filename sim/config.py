@@ -41,10 +41,11 @@ class PhysicsConfig:
     # GraspDataGen; rolling 1e-4 m as robosuite's table. Torsional 0.001 m, measured: DexGraspBench's
     # 0.02 m let a 1 mm rim strip resist 0.8 N m (a can held by its top 1 mm survived the pulls); at
     # 0.001 m torsion comes from the spread of the pad's several contact points, as area should.
-    # A rubber pad's Hertz contact on a rounded face resists a turn over R_t ~ 1.3-3.9 mm at 20 N; at
-    # 0.001 m rounded objects slip that 0.002 m holds (pebble_3 53 -> 88 %), the flat-pad tests unchanged:
-    # the recommended next default (experiments/results/contact/README.md), thresholds to redo with it.
-    friction: tuple = (1.0, 0.001, 1e-4)
+    # That was a hard pad. A rubber pad's Hertz contact on a rounded face resists a turn over
+    # R_t = (3 pi / 16) a, 1.3-3.9 mm at 20 N on radii of 10-50 mm (E 2-10 MPa): 0.002 m, which holds the
+    # rounded objects 0.001 m let slip (pebble_3 53 -> 88 % of its grasps) and leaves the flat-pad slip
+    # tests where they were (experiments/results/contact/README.md, "The torsional coefficient").
+    friction: tuple = (1.0, 0.002, 1e-4)
     pad_condim: int = 4                 # sliding + torsional friction on the pads (notes, DexGraspBench)
     pad_solref: tuple = (0.004, 1.0)    # s, damping ratio; Menagerie 2F-85 pads; >= 2 * timestep
     pad_solimp: tuple = (0.95, 0.99, 0.001, 0.5, 2.0)  # Menagerie 2F-85 pads (crisp contact)

@@ -66,11 +66,12 @@ class ValidationConfig:
     # A validated grasp whose perturbed trials (all but the unperturbed trial 0, which this rule never
     # reads) lift less than this share is dropped from the output, as the planner drops a rejected
     # candidate; an object never loses its last grasp (the highest perturbed success stays). None: keep all.
-    # 0.7 (5 of 7 perturbed trials at N = 8), chosen on random_urdfs (60 objects, seed 1, at 600 and
-    # 2,400 kg/m^3; 2,668 validated grasps, experiments/reject_study.py): grasps with 4 of 7 lift
-    # unperturbed 66 %, 3 of 7 62 %; with 5 of 7 83 %, 6 of 7 96 %: the bar from which every level
-    # lifts at the success bar (0.75), as the hold test's threshold was chosen.
-    reject_below: float | None = 0.7
+    # 0.57 (4 of 7 perturbed trials at N = 8), chosen on random_urdfs (60 objects, seed 1, at 600 and
+    # 2,400 kg/m^3; 2,430 validated grasps at the pads' torsional coefficient 0.002 m,
+    # experiments/reject_study.py): grasps with 3 of 7 lift unperturbed 56 %, with 4 of 7 77 %, 5 of 7
+    # 88 %: the bar from which every level lifts at the success bar (0.75), as the hold test's
+    # threshold was chosen (at 0.001 m it was 5 of 7: 4 of 7 lifted 66 %).
+    reject_below: float | None = 0.57
 
     def __post_init__(self):
         if int(self.top) < 1 or int(self.trials) < 1:

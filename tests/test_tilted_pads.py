@@ -30,12 +30,17 @@ PAPER_BOX_FIRST = np.array([[-0.99939, 0.00565, 0.03449, 0.00029],
                             [0.0, 0.0, 0.0, 1.0]])
 
 
-@pytest.mark.parametrize("protrusion, held", [(None, True), (0.0005, False)])
-def test_paper_box_first_grasp_tilted_2_deg_survives_the_float_pulls(protrusion, held):
+# The 0.5 mm row is at the hard pad's torsional coefficient (0.001 m), where the pad points' change
+# to 0.25 mm was measured: with a rubber pad's 0.002 m (the default) its one point per pad holds too.
+@pytest.mark.parametrize("protrusion, torsional, held", [(None, None, True), (None, 0.001, True),
+                                                        (0.0005, 0.001, False)])
+def test_paper_box_first_grasp_tilted_2_deg_survives_the_float_pulls(protrusion, torsional, held):
     u, _, vt = np.linalg.svd(PAPER_BOX_FIRST[:3, :3])
     pose = PAPER_BOX_FIRST.copy()
     pose[:3, :3] = u @ vt                       # the printed digits, made orthonormal again
-    physics = PhysicsConfig() if protrusion is None else PhysicsConfig(pad_point_protrusion=protrusion)
+    base = PhysicsConfig()
+    physics = PhysicsConfig(**({} if protrusion is None else {"pad_point_protrusion": protrusion}),
+                            **({} if torsional is None else {"friction": (base.friction[0], torsional, base.friction[2])}))
     scene = build_scene(load_builtin("box"), GRIPPER, physics, protocol="float")
     out = classify(run_trial(scene, pose), scene.physics)
     assert (out["outcome"] == "lifted") == held, out

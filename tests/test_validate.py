@@ -83,7 +83,7 @@ def test_validation_reorders_a_high_score_grasp_that_fails_under_perturbation(ba
     assert np.all((v.robust_success >= 0) & (v.robust_success <= 1))
     assert v.trials.tolist() == [8, 8] and v.outcomes.sum(axis=1).tolist() == [8, 8]
     assert v.outcomes.shape == (2, len(OUTCOMES))
-    # with the default reject rule (perturbed trials below 0.7) the slipping grasp leaves the output
+    # with the default reject rule (perturbed trials below 0.57) the slipping grasp leaves the output
     dropped = validate(g, BAR, GRIPPER, top=2, trials=8, seed=0)
     assert dropped.rejected.tolist() == [True, False] and reorder(g, dropped).scores.tolist() == [0.5]
 
