@@ -138,4 +138,4 @@ def test_bad_physics_values_are_refused():
         PhysicsConfig(coacd_max_hull_vertices=3)
     with pytest.raises(OpgraspError, match="single_hull_gap_percentile"):
         PhysicsConfig(single_hull_gap_percentile=0.0)
-    assert dataclasses.asdict(PhysicsConfig())["friction"] == (1.0, 0.001, 1e-4)
+    assert dataclasses.asdict(PhysicsConfig())["friction"] == (1.0, 0.002, 1e-4)
