@@ -38,13 +38,13 @@ class PhysicsConfig:
     # final qpos within 1e-5 m), ~6 % on a quiet machine with 4.0.1; MJWarp has no islands at all.
     islands: bool = False
     # -- contact: friction coefficients (sliding, torsional m, rolling m). Sliding 1.0 as ACRONYM and
-    # GraspDataGen; rolling 1e-4 m as robosuite's table. Torsional 0.001 m, measured: DexGraspBench's
-    # 0.02 m let a 1 mm rim strip resist 0.8 N m (a can held by its top 1 mm survived the pulls); at
-    # 0.001 m torsion comes from the spread of the pad's several contact points, as area should.
-    # That was a hard pad. A rubber pad's Hertz contact on a rounded face resists a turn over
-    # R_t = (3 pi / 16) a, 1.3-3.9 mm at 20 N on radii of 10-50 mm (E 2-10 MPa): 0.002 m, which holds the
-    # rounded objects 0.001 m let slip (pebble_3 53 -> 88 % of its grasps) and leaves the flat-pad slip
-    # tests where they were (experiments/results/contact/README.md, "The torsional coefficient").
+    # GraspDataGen; rolling 1e-4 m as robosuite's table. Torsional 0.002 m: where a rigid plate meets a
+    # rounded face at one point, this alone resists a turn, and a rubber pad's Hertz contact resists up
+    # to (3 pi / 16) mu F a, i.e. 1.3-3.9 mm at 20 N on radii of 10-50 mm (E 2-10 MPa). 0.001 m (a hard
+    # pad, the default before) let rounded objects turn out of the pads (pebble_3 53 % of its grasps
+    # lift, 88 % at 0.002); DexGraspBench's 0.02 m let a 1 mm rim strip resist 0.8 N m. On a flat face
+    # torsion comes from the spread of the pad's contact points, and the flat-pad slip tests read the
+    # same at 0.001-0.005 (experiments/results/contact/README.md, "The torsional coefficient").
     friction: tuple = (1.0, 0.002, 1e-4)
     pad_condim: int = 4                 # sliding + torsional friction on the pads (notes, DexGraspBench)
     pad_solref: tuple = (0.004, 1.0)    # s, damping ratio; Menagerie 2F-85 pads; >= 2 * timestep
