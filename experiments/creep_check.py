@@ -6,7 +6,7 @@ every object as `opgrasp compare` does (both planners, table at z = 0, seed 0) a
 accepted grasp once (table protocol) with the default physics and with `noslip_iterations`,
 which enforces the friction constraints without the creep; the planners' grasps are the same.
 `--torsional R,R`: also with the pads' torsional friction coefficient R (m; PhysicsConfig.friction's
-second entry, 0.001 by default), the other lever on the same slips: a rigid plate touches a
+second entry), the other lever on the same slips: a rigid plate touches a
 rounded face at one contact, whose torsional row both caps its torque at mu N R and sets how
 soft (how fast creeping) that row is.
 
@@ -32,6 +32,7 @@ def object_outcomes(obj, noslip: int, planners=("paper", "antipodal"), seed: int
     from opgrasp.planner.gripper import load_gripper
     from opgrasp.planner.pipeline import plan
     from opgrasp.sim import resolve, simulate
+    from opgrasp.sim.config import with_torsional
     gripper = load_gripper("plate")
     sampling = SamplingConfig(points_count=obj.points_count or SamplingConfig().points_count)
     base = resolve(None, gripper)
@@ -45,8 +46,7 @@ def object_outcomes(obj, noslip: int, planners=("paper", "antipodal"), seed: int
         variants = [("default", base)]
         if noslip > 0:
             variants.append(("noslip", dataclasses.replace(base, noslip_iterations=noslip)))
-        variants += [(f"torsional={r:g}", dataclasses.replace(base, friction=(base.friction[0], r, base.friction[2])))
-                     for r in torsional]
+        variants += [(f"torsional={r:g}", with_torsional(base, r)) for r in torsional]
         out[planner] = {label: ([t["outcome"] for t in simulate(grasps, obj, gripper, phys, protocol="table")]
                                 if len(grasps) else [])
                         for label, phys in variants}

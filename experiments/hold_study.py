@@ -36,6 +36,7 @@ def object_rows(name: str, obj, seed: int = 0, torsional: float | None = None) -
     from opgrasp.planner.pipeline import plan
     from opgrasp.planner.rank import GRAVITY, gravity_lever
     from opgrasp.sim import resolve, simulate
+    from opgrasp.sim.config import with_torsional
 
     gripper = load_gripper("plate")
     # The area model's margin (`hold_curvature` off), as the stored rows were made; curv_study.py
@@ -57,7 +58,7 @@ def object_rows(name: str, obj, seed: int = 0, torsional: float | None = None) -
     weight = obj.mass * GRAVITY
     physics = resolve(None, gripper)
     if torsional is not None:
-        physics = dataclasses.replace(physics, friction=(physics.friction[0], torsional, physics.friction[2]))
+        physics = with_torsional(physics, torsional)
     trials = simulate(g, obj, gripper, physics, protocol="table")
     rows = []
     for k, t in enumerate(trials):

@@ -26,15 +26,17 @@ the speed threshold separates slip from creep cleanly.
     python -m opgrasp.experiments.slip --sweep torsional=0.001,0.002,0.003,0.005 -o experiments/results/contact/torsional.json
 
 `--sweep FIELD=V,V,...`: the same rig, square and at a 2 deg tilt (`tilted`), under each value of a
-numeric PhysicsConfig field, or `torsional` (the pads' torsional coefficient, friction[1], m) (why noslip and impratio stay as they are: both remove creep, and both leave a
-tilted pad about half its friction in MuJoCo 4.1.0; experiments/results/contact/README.md).
+numeric PhysicsConfig field, or of `torsional` (the pads' torsional coefficient, friction[1], m):
+why noslip and impratio stay as they are (both remove creep, and both leave a tilted pad about
+half its friction in MuJoCo 4.1.0) and why the torsional coefficient is 0.002 m
+(experiments/results/contact/README.md).
 """
 from __future__ import annotations
 
 import mujoco
 import numpy as np
 
-from opgrasp.sim.config import PhysicsConfig
+from opgrasp.sim.config import PhysicsConfig, with_torsional
 from opgrasp.sim.scene import build_scene, set_hand_orientation
 
 SIZE = (0.06, 0.08, 0.056)   # test box: closing x 60 mm; 80 x 56 mm faces hold the whole pad; palm clears
@@ -140,10 +142,8 @@ def sweep_rows(gripper, field: str, values, tilts=(0.0, 2.0),
     a, b = gripper.finger_width, gripper.finger_length
     caps = {"torque": torsion_capacity(mu, force, a, b), "pull": 2 * mu * force}
     rigs, rows = rig_objects(), []
-    base = PhysicsConfig()
     for value in values:
-        physics = (PhysicsConfig(friction=(base.friction[0], value, base.friction[2])) if field == "torsional"
-                   else PhysicsConfig(**{field: value}))
+        physics = with_torsional(PhysicsConfig(), value) if field == "torsional" else PhysicsConfig(**{field: value})
         for name in objects:
             for deg in tilts:
                 row = {field: value, "object": name, "tilt_deg": deg}

@@ -152,6 +152,12 @@ class PhysicsConfig:
         return int(math.ceil(seconds / self.timestep - 1e-9)) if seconds > 0 else 0
 
 
+def with_torsional(physics: PhysicsConfig, torsional: float) -> PhysicsConfig:
+    """`physics` with the pads' torsional friction coefficient (m, friction[1]) replaced."""
+    sliding, _, rolling = physics.friction
+    return dataclasses.replace(physics, friction=(sliding, float(torsional), rolling))
+
+
 def resolve(physics: PhysicsConfig | None, gripper) -> PhysicsConfig:
     """The config with `grip_force` filled from the gripper asset, as written into results."""
     physics = physics or PhysicsConfig()

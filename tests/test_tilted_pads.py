@@ -12,6 +12,7 @@ from opgrasp.experiments.slip import mean_radius, rig_objects, slip_load, tilted
 from opgrasp.planner.gripper import load_gripper
 from opgrasp.planner.objects import load_builtin
 from opgrasp.sim import PhysicsConfig, build_scene, classify, run_trial
+from opgrasp.sim.config import with_torsional
 
 GRIPPER = load_gripper()
 
@@ -38,9 +39,8 @@ def test_paper_box_first_grasp_tilted_2_deg_survives_the_float_pulls(protrusion,
     u, _, vt = np.linalg.svd(PAPER_BOX_FIRST[:3, :3])
     pose = PAPER_BOX_FIRST.copy()
     pose[:3, :3] = u @ vt                       # the printed digits, made orthonormal again
-    base = PhysicsConfig()
-    physics = PhysicsConfig(**({} if protrusion is None else {"pad_point_protrusion": protrusion}),
-                            **({} if torsional is None else {"friction": (base.friction[0], torsional, base.friction[2])}))
+    physics = PhysicsConfig(**({} if protrusion is None else {"pad_point_protrusion": protrusion}))
+    physics = physics if torsional is None else with_torsional(physics, torsional)
     scene = build_scene(load_builtin("box"), GRIPPER, physics, protocol="float")
     out = classify(run_trial(scene, pose), scene.physics)
     assert (out["outcome"] == "lifted") == held, out
