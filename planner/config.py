@@ -100,6 +100,21 @@ class PlannerConfig:
     # under it: (0, 0, 1, 0)); the hand must stay on that side on its way in. None: no support.
     support_plane: tuple | None = None
     support_margin: float = 0.002       # m, hand clearance above the support
+    # Issue 9 (our addition): the hand's orientation error turns the plates about the grasp centre,
+    # and on a wide low object their tips drop by sin(tilt) x their lever (a tuna can held fully
+    # open: 58 mm, 5 mm per 5 deg), far more than `support_margin`. So an accepted pose is raised
+    # (backed off along -approach) until the hand would clear the support by `support_margin` even
+    # turned by `support_tilt` about the worst axis through the grasp centre, where the raised
+    # pose still passes every test (half the raise is tried next); a pose that raise would lose
+    # (a phone's 8 mm edge, held at the plates' tips) stays where it is. 10 deg: the paper's
+    # "up to 10 deg", which the validator's 5 deg sigma reads as 2 sigma. None: no raise (the paper).
+    support_tilt: float | None = 10.0 * DEG
+    # A pose is raised only where its pads, raised, still hold this share of their length on the
+    # object (the height they hold: the percentile below of the heights of the points between them):
+    # half, as the paper's half-a-pad area test. A tuna can's 40 mm side keeps 28 mm; a remote's 20 mm
+    # side or a phone's 8 mm edge stays put (raised, their grasps slip: measured 32 / 32 -> 23 / 32 lifts).
+    support_tilt_keep: float = 0.5
+    support_tilt_top_percentile: float = 90.0
     # Pre-grasp opening (issue 9, our addition): the clearance tests may put the plates at width +
     # `pregrasp_margin` (at most the full opening) instead of fully open (`pregrasp_order`), as a
     # real gripper is commanded to a pre-grasp width before it moves in; the grasp file carries it
@@ -189,7 +204,7 @@ class PlannerConfig:
         not split by face, partners at least half a voxel deep, the half-pad area test only, the
         fixed back-offs, the linear centre-of-mass term, the plates always fully open. `backoff=(0.0,)` is the paper's search alone."""
         base = dict(voxel_split_faces=False, opposing_min_depth=None, opposing_fallback_angle=None, offer_criterion=False,
-                    support_backoff=False, rank_torque=False,
+                    support_backoff=False, support_tilt=None, rank_torque=False,
                     rank_paper_first=False, pregrasp_margin=None, min_hold_margin=None,
                     hold_curvature=False)
         return cls(**{**base, **changes})
@@ -206,6 +221,12 @@ class PlannerConfig:
         if self.support_plane is not None and (len(self.support_plane) != 4 or
                                                not math.isclose(math.hypot(*self.support_plane[:3]), 1.0, rel_tol=1e-6)):
             raise OpgraspError("support plane must be nx,ny,nz,d with a unit normal (e.g. 0,0,1,0)")
+        if self.support_tilt is not None and not 0 <= self.support_tilt < math.pi / 2:
+            raise OpgraspError(f"support tilt must be in [0, 90) deg (or None: no raise), got {self.support_tilt / DEG:g} deg")
+        if not 0 <= self.support_tilt_top_percentile <= 100:
+            raise OpgraspError(f"support tilt top percentile must be in [0, 100], got {self.support_tilt_top_percentile}")
+        if not 0 <= self.support_tilt_keep <= 1:
+            raise OpgraspError(f"support tilt keep must be in [0, 1], got {self.support_tilt_keep}")
         if self.approach_cone is not None and (len(self.approach_cone) != 4 or not 0 < self.approach_cone[3] <= math.pi):
             raise OpgraspError("approach cone must be an axis and a half-angle in (0, 180] deg")
         if self.pregrasp_margin is not None and not self.pregrasp_margin >= 0:

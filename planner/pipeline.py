@@ -1,6 +1,7 @@
 """The whole planner (paper section 3): oriented points -> ranked plate-grasp candidates."""
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -18,7 +19,8 @@ from opgrasp.planner.objects import MAX_EXTENT_M, MIN_EXTENT_M
 from opgrasp.planner.opposing import Opposing, find_opposing
 from opgrasp.planner.accept import hold_filter
 from opgrasp.planner.rank import estimated_mass, hold_margin, score_grasps
-from opgrasp.planner.search import REASONS, Candidates, search_candidates
+from opgrasp.planner.contact import contact_grid
+from opgrasp.planner.search import REASONS, Candidates, raise_for_tilt, search_candidates
 from opgrasp.planner.voxels import VoxelGrid, thin_per_voxel, voxelize
 
 MIN_POINTS = 10
@@ -71,7 +73,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     t3 = time.perf_counter()
     keep = thin_per_voxel(cloud.points, hough.centroid, config.voxel_size, config.contact_max_points_per_voxel)
     pts, nrm = cloud.points[keep], cloud.normals[keep]
-    cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config)
+    grid = contact_grid(pts, nrm, gripper, config)
+    cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config, tree=grid)
     t4 = time.perf_counter()
     com = hough.centroid if center_of_mass is None else np.asarray(center_of_mass, dtype=float)
     # The hold test needs what its threshold was measured with (config.py): the object's own mass
@@ -84,6 +87,10 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     radius = _torque_radius(cands, pts, nrm, gripper, config) if mass is not None and config.hold_curvature else None
     hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff,
                                                  radius)
+    raised = 0
+    if config.support_tilt is not None and config.support_plane is not None:
+        cands, hold, raised = _raise(cands, hold, pts, nrm, grid, voxels.occupied_centers, com, mass, gripper, config,
+                                     weighed)
     if weighed:
         cands = hold_filter(cands, hold, config)
     scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
@@ -120,10 +127,34 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
         stats["candidates_fallback"] = int(cands.fallback.sum())   # issue 9: coverage additions and hold-test keeps
     if config.pregrasp_margin is not None:     # issue 9: accepted only at the pre-grasp opening
         stats["candidates_pregrasp"] = int((accepted & (cands.openings < gripper.max_opening)).sum())
+    if config.support_tilt is not None and config.support_plane is not None:   # issue 9: raised for the hand's tilt
+        stats["candidates_raised"] = raised
     if weighed:     # issue 9: kept below the hold margin so the object keeps grasps
         stats["candidates_hold_kept"] = int((cands.accepted & (hold < config.min_hold_margin)).sum())
     return PlanResult(grasps=grasps, cloud=cloud, hough=hough, voxels=voxels, opposing=opposing,
                       candidates=cands, stats=stats, index=order, hold=None if hold is None else hold[order])
+
+
+def _raise(cands: Candidates, hold, points, normals, grid, obstacles, com, mass, gripper: Gripper,
+           config: PlannerConfig, weighed: bool):
+    """`search.raise_for_tilt`, keeping a raise only where it costs no hold: under the hold test a
+    raised pose must still pass it, or (one that failed it) hold no less than before. Returns the
+    candidates, their hold margins (None without a mass) and how many poses were raised."""
+    up = raise_for_tilt(cands, points, normals, grid, obstacles, gripper, config)
+    moved = np.flatnonzero(up.backoff != cands.backoff)
+    if hold is not None and len(moved):
+        part = Candidates(**{f.name: getattr(up, f.name)[moved] for f in dataclasses.fields(Candidates)})
+        radius = _torque_radius(part, points, normals, gripper, config) if config.hold_curvature else None
+        new = hold_margin(part.poses, part.areas, com, mass, gripper, config, part.backoff, radius)
+        keep = new >= (np.minimum(hold[moved], config.min_hold_margin) if weighed else -np.inf)
+        back = moved[~keep]
+        poses, areas, backoff = up.poses.copy(), up.areas.copy(), up.backoff.copy()
+        poses[back], areas[back], backoff[back] = cands.poses[back], cands.areas[back], cands.backoff[back]
+        up = dataclasses.replace(up, poses=poses, areas=areas, backoff=backoff)
+        hold = hold.copy()
+        hold[moved[keep]] = new[keep]
+        moved = moved[keep]
+    return up, hold, len(moved)
 
 
 def _torque_radius(cands: Candidates, points, normals, gripper: Gripper, config: PlannerConfig) -> np.ndarray:

@@ -29,6 +29,7 @@ boxes and the reason names come from `hand.py`, shared with the baseline and the
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +44,7 @@ from opgrasp.planner.opposing import Opposing
 from opgrasp.planner.voxels import VoxelGrid
 
 __all__ = ["REASONS", "Reason", "Candidates", "hand_clearance", "hand_corners", "support_violations",
+           "tilt_clearance", "raise_for_tilt",
            "search_candidates"]
 
 
@@ -184,6 +186,78 @@ def support_violations(poses: np.ndarray, gripper: Gripper, plane, margin: float
     below = (hand_heights(poses, gripper, n, openings) < d + margin).any(axis=1)
     from_below = poses[:, :3, 2] @ n > 1e-9
     return below | from_below
+
+
+def tilt_clearance(poses: np.ndarray, gripper: Gripper, plane, tilt: float,
+                   openings: np.ndarray | None = None) -> np.ndarray:
+    """(k,) m: the height above the support plane of the hand's lowest point when the hand is
+    turned by `tilt` (rad) about the worst axis through its grasp centre (a bound). Turned about a
+    unit axis a, a hull corner at r from the centre moves by sin(tilt) a x r + (1 - cos(tilt))
+    ((a . r) a - r), i.e. down by at most sin(tilt) |r x n| + (1 - cos(tilt)) (|r| + n . r)."""
+    n, d = np.asarray(plane[:3], dtype=float), float(plane[3])
+    corners = hand_corners(poses, gripper, openings)
+    r = corners - poses[:, None, :3, 3]
+    drop = (np.sin(tilt) * np.linalg.norm(np.cross(r, n), axis=2)
+            + (1.0 - np.cos(tilt)) * (np.linalg.norm(r, axis=2) + r @ n))
+    return (corners @ n - d - drop).min(axis=1)
+
+
+def raise_for_tilt(cands: "Candidates", points, normals, grid: PointGrid, obstacles, gripper: Gripper,
+                   config: PlannerConfig) -> "Candidates":
+    """`cands` with each accepted pose whose hand, turned by `support_tilt`, would come within
+    `support_margin` of the support raised by the shortfall along -approach, where the raised pads
+    still hold `support_tilt_keep` of their length on the object and the raised pose passes every
+    test; the others unchanged (config.py, `support_tilt`)."""
+    poses, areas, backoff = cands.poses.copy(), cands.areas.copy(), cands.backoff.copy()
+    n = np.asarray(config.support_plane[:3], dtype=float)
+    acc = np.flatnonzero(cands.accepted)
+    full = cands.openings[acc] >= gripper.max_opening
+    short = np.zeros(len(acc))
+    for sel, opens in ((full, None), (~full, cands.openings[acc])):   # fully open: the hand's own box
+        if sel.any():
+            short[sel] = config.support_margin - tilt_clearance(poses[acc[sel]], gripper, config.support_plane,
+                                                                config.support_tilt, None if opens is None else opens[sel])
+    down = -(poses[acc, :3, 2] @ n)                 # how fast backing off lifts the hand
+    go = np.flatnonzero((down > 0.5) & (short > 0))
+    if len(go) == 0:
+        return cands
+    idx = acc[go]
+    # Only where the raised pads still hold `support_tilt_keep` of their length (projected on the
+    # support's normal) on the object (config.py).
+    held = _held_height(poses[idx], cands.widths[idx], points, gripper, config)
+    ok = held - short[go] >= config.support_tilt_keep * gripper.finger_length * down[go]
+    idx = idx[ok]
+    distance = short[go][ok] / down[go][ok]    # not capped by `support_backoff_max`: the area tests judge it
+    reason, shift = np.ones(len(poses), np.int64), np.zeros(len(poses))
+    _accept_shifted(idx, distance, poses, cands.widths, areas, reason, shift, points, normals, grid, grid, obstacles,
+                    gripper, config, None if bool(np.all(cands.openings[idx] >= gripper.max_opening)) else cands.openings)
+    raised = idx[reason[idx] == 0]
+    backoff[raised] += shift[raised]
+    return dataclasses.replace(cands, poses=poses, areas=areas, backoff=backoff)
+
+
+def _held_height(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, gripper: Gripper,
+                 config: PlannerConfig, chunk: int = 64) -> np.ndarray:
+    """(k,) m: how far above the pads' lowest edge the object reaches between the pads (the
+    `support_tilt_top_percentile` of its points' heights there along the support's normal, minus
+    the edge's height; 0 if none)."""
+    n = np.asarray(config.support_plane[:3], dtype=float)
+    half = np.array([0.5 * gripper.finger_width, 0.5 * gripper.finger_length])    # the pad, across and along
+    out = np.zeros(len(poses))
+    for s in range(0, len(poses), chunk):
+        p = poses[s:s + chunk]
+        local = np.einsum("kji,knj->kni", p[:, :3, :3], points[None] - p[:, None, :3, 3])
+        inside = ((np.abs(local[..., 0]) <= (0.5 * widths[s:s + chunk] + config.clearance_margin)[:, None])
+                  & (np.abs(local[..., 1]) <= half[0]) & (np.abs(local[..., 2]) <= half[1]))
+        heights = np.where(inside, points[None] @ n, np.nan)
+        seen = inside.any(axis=1)
+        top = np.full(len(p), -np.inf)
+        if seen.any():     # a high percentile, not the maximum: the point noise's outliers reach 3 sigma above
+            top[seen] = np.nanpercentile(heights[seen], config.support_tilt_top_percentile, axis=1)
+        local_n = np.einsum("kji,j->ki", p[:, :3, :3], n)              # the normal in the gripper frame
+        edge = p[:, :3, 3] @ n - np.abs(local_n[:, 1:]) @ half - 0.5 * np.abs(local_n[:, 0]) * widths[s:s + chunk]
+        out[s:s + chunk] = np.maximum(top - edge, 0.0)
+    return out
 
 
 def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: PlannerConfig,
