@@ -111,6 +111,10 @@ def _add_input(p) -> None:
     p.add_argument("--pregrasp-mm", type=_pregrasp_mm, metavar="MM|open",
                    help="open the plates to the grasp's width + MM before the approach, or 'open': "
                         "fully open, as the paper (default: 20 with --preset everyday, open with paper)")
+    p.add_argument("--support-tilt-deg", type=_support_tilt_deg, metavar="DEG|off",
+                   help="raise table grasps until the hand clears the table turned by DEG about the grasp "
+                        "centre, where the pads keep half their length on the object, or 'off' (default: 10 "
+                        "with --preset everyday, off with paper)")
     p.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (paper: 10)")
     p.add_argument("--rotation-step-deg", type=float, default=45.0, help="hand rotation step about the normal, degrees, in (0, 360] (paper: 45)")
     p.add_argument("--min-contact-area", type=float, default=0.5, help="contact-area threshold as a fraction of the pad (default 0.5)")
@@ -244,12 +248,28 @@ def _pregrasp_mm(text: str):
     return value
 
 
+def _support_tilt_deg(text: str):
+    """'off' or an angle in degrees in [0, 90), as argparse's type."""
+    if text.strip().lower() == "off":
+        return "off"
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and 0 <= value < 90):
+        raise argparse.ArgumentTypeError(f"must be an angle in degrees in [0, 90) or 'off', got '{text}'")
+    return value
+
+
 def _planner_config(args):
     from opgrasp.planner.config import PlannerConfig
     base = PlannerConfig.paper() if getattr(args, "preset", "everyday") == "paper" else PlannerConfig()
     pregrasp = getattr(args, "pregrasp_mm", None)
     if pregrasp is not None:
         base = dataclasses.replace(base, pregrasp_margin=None if pregrasp == "open" else pregrasp / 1000)
+    tilt = getattr(args, "support_tilt_deg", None)
+    if tilt is not None:
+        base = dataclasses.replace(base, support_tilt=None if tilt == "off" else tilt * DEG)
     return dataclasses.replace(base, voxel_size=args.voxel_mm / 1000,
                                rotation_step=args.rotation_step_deg * DEG,
                                min_contact_area_frac=args.min_contact_area,

@@ -132,3 +132,20 @@ def test_raised_tuna_can_grasps_lift_under_an_8_deg_turn_that_the_unraised_ones_
         outcomes[tilt is None] = [r["outcome"] for r in res]
     assert outcomes[False] == ["lifted"] * 6
     assert outcomes[True].count("collision") >= 4
+
+
+def test_cli_support_tilt_flag_sets_the_angle_or_turns_the_raise_off(tmp_path, capsys):
+    import json
+
+    from opgrasp.cli import main
+    out = {}
+    for flag in ("off", "10"):
+        path = tmp_path / f"tuna_{flag}.json"
+        assert main(["plan", "--object", "everyday:tuna_can", "--support-tilt-deg", flag, "-o", str(path)]) == 0
+        out[flag] = json.loads(path.read_text())
+    assert out["off"]["planner"]["support_tilt"] is None and "candidates_raised" not in out["off"]["stats"]
+    assert out["10"]["planner"]["support_tilt"] == pytest.approx(TILT) and out["10"]["stats"]["candidates_raised"] > 0
+    with pytest.raises(SystemExit) as exc:
+        main(["plan", "--object", "everyday:tuna_can", "--support-tilt-deg", "95", "-o", str(tmp_path / "x.json")])
+    assert exc.value.code == 2 and "must be an angle in degrees in [0, 90) or 'off'" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
