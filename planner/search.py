@@ -244,17 +244,18 @@ def _held_height(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, grip
     n = np.asarray(config.support_plane[:3], dtype=float)
     half = np.array([0.5 * gripper.finger_width, 0.5 * gripper.finger_length])    # the pad, across and along
     out = np.zeros(len(poses))
+    height = points @ n
     for s in range(0, len(poses), chunk):
         p = poses[s:s + chunk]
-        local = np.einsum("kji,knj->kni", p[:, :3, :3], points[None] - p[:, None, :3, 3])
+        local = np.matmul(points[None] - p[:, None, :3, 3], p[:, :3, :3])      # gripper frame, (k, N, 3)
         inside = ((np.abs(local[..., 0]) <= (0.5 * widths[s:s + chunk] + config.clearance_margin)[:, None])
                   & (np.abs(local[..., 1]) <= half[0]) & (np.abs(local[..., 2]) <= half[1]))
-        heights = np.where(inside, points[None] @ n, np.nan)
-        seen = inside.any(axis=1)
-        top = np.full(len(p), -np.inf)
-        if seen.any():     # a high percentile, not the maximum: the point noise's outliers reach 3 sigma above
-            top[seen] = np.nanpercentile(heights[seen], config.support_tilt_top_percentile, axis=1)
-        local_n = np.einsum("kji,j->ki", p[:, :3, :3], n)              # the normal in the gripper frame
+        # a high percentile, not the maximum: the point noise's outliers reach 3 sigma above the face
+        ranked = np.sort(np.where(inside, height[None], -np.inf), axis=1)  # each pose's own points last
+        count = inside.sum(axis=1)
+        at = len(points) - count + np.round(config.support_tilt_top_percentile / 100 * (count - 1)).astype(int)
+        top = np.where(count > 0, ranked[np.arange(len(p)), np.clip(at, 0, len(points) - 1)], -np.inf)
+        local_n = p[:, :3, :3].transpose(0, 2, 1) @ n                     # the normal in the gripper frame
         edge = p[:, :3, 3] @ n - np.abs(local_n[:, 1:]) @ half - 0.5 * np.abs(local_n[:, 0]) * widths[s:s + chunk]
         out[s:s + chunk] = np.maximum(top - edge, 0.0)
     return out
