@@ -330,6 +330,11 @@ def print_plan_summary(job, out=None) -> None:
           f"opposing voxel -> {s['candidates']} candidate poses on {s['candidate_voxels']} voxels")
     rej = ", ".join(f"{k} {v}" for k, v in s["rejected"].items())
     print(f"rejected poses: {rej}")
+    extra = {"backed off": s.get("candidates_backed_off"), "at the pre-grasp opening": s.get("candidates_pregrasp"),
+             "raised for the hand's tilt": s.get("candidates_raised"), "fallback": s.get("candidates_fallback")}
+    extra = ", ".join(f"{k} {v}" for k, v in extra.items() if v)
+    if extra:
+        print(f"of the candidates: {extra}")
     print("time " + ", ".join(f"{k} {v * 1000:.1f} ms" for k, v in sec.items()) + " (not written to the file)")
     g = job.grasps
     if len(g) == 0:
