@@ -105,14 +105,16 @@ class PlannerConfig:
     # open: 58 mm, 5 mm per 5 deg), far more than `support_margin`. So an accepted pose is raised
     # (backed off along -approach) until the hand would clear the support by `support_margin` even
     # turned by `support_tilt` about the worst axis through the grasp centre, where the raised
-    # pose still passes every test (half the raise is tried next); a pose that raise would lose
-    # (a phone's 8 mm edge, held at the plates' tips) stays where it is. 10 deg: the paper's
-    # "up to 10 deg", which the validator's 5 deg sigma reads as 2 sigma. None: no raise (the paper).
+    # pose still passes every test; a pose that raise would lose (a phone's 8 mm edge, held at the
+    # plates' tips) stays where it is. 10 deg: the paper's "up to 10 deg", which the validator's
+    # 5 deg sigma reads as 2 sigma (5-10 deg measured alike, 15 deg worse:
+    # experiments/results/everyday/support_tilt/). None: no raise (the paper).
     support_tilt: float | None = 10.0 * DEG
     # A pose is raised only where its pads, raised, still hold this share of their length on the
     # object (the height they hold: the percentile below of the heights of the points between them):
     # half, as the paper's half-a-pad area test. A tuna can's 40 mm side keeps 28 mm; a remote's 20 mm
-    # side or a phone's 8 mm edge stays put (raised, their grasps slip: measured 32 / 32 -> 23 / 32 lifts).
+    # side or a phone's 8 mm edge stays put (a remote raised by up to 30 % of its hold slipped: its top
+    # grasp's held-out lifts 32 / 32 -> 23 / 32).
     support_tilt_keep: float = 0.5
     support_tilt_top_percentile: float = 90.0
     # Pre-grasp opening (issue 9, our addition): the clearance tests may put the plates at width +
