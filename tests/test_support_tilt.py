@@ -1,7 +1,7 @@
 """Issue 9: the hand's orientation error turns the plates about the grasp centre, and on a wide
 low object their tips then drop into the table. With a support, accepted poses are raised until
-the hand clears it by `support_margin` even turned by `support_tilt`, as far as the pads keep
-`support_tilt_keep` of the height they hold; the paper preset raises nothing."""
+the hand clears it by `support_margin` even turned by `support_tilt`, where the raised pads still
+hold `support_tilt_keep` of their length on the object; the paper preset raises nothing."""
 import dataclasses
 
 import numpy as np
@@ -89,8 +89,8 @@ def test_a_wide_low_can_is_held_higher_so_its_plates_clear_the_table_turned():
 
 
 def test_a_thin_slab_keeps_its_grasp_height():
-    # The phone's 8 mm edge is held at the plates' tips: the raise may take at most a quarter of
-    # what the pads hold, so its grasps stay within a few millimetres of the unraised ones.
+    # The phone's 9 mm edge is held at the plates' tips: raised, its pads would not hold half their
+    # length on it, so its grasps stay within a few millimetres of the unraised ones.
     p, poses, openings = _top_grasps("everyday:phone", PlannerConfig(), k=20)
     _, plain, plain_open = _top_grasps("everyday:phone", PlannerConfig(support_tilt=None), k=20)
     low = hand_heights(poses, GRIPPER, np.array([0.0, 0.0, 1.0]), openings).min(axis=1)
