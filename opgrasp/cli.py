@@ -235,30 +235,23 @@ def _check_plan_numbers(args) -> None:
         raise OpgraspError(f"--scale must be a finite number > 0, got {args.scale}")
 
 
-def _pregrasp_mm(text: str):
-    """'open' (None: fully open) or a margin in mm >= 0, as argparse's type."""
-    if text.strip().lower() == "open":
-        return "open"
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be a margin in mm >= 0 or 'open', got '{text}'")
-    return value
+def _number_or(word: str, low: float, high: float | None, what: str):
+    """An argparse type: `word` itself, or a finite number in [low, high) (high None: no bound)."""
+    def parse(text: str):
+        if text.strip().lower() == word:
+            return word
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (math.isfinite(value) and value >= low and (high is None or value < high)):
+            raise argparse.ArgumentTypeError(f"must be {what} or '{word}', got '{text}'")
+        return value
+    return parse
 
 
-def _support_tilt_deg(text: str):
-    """'off' or an angle in degrees in [0, 90), as argparse's type."""
-    if text.strip().lower() == "off":
-        return "off"
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and 0 <= value < 90):
-        raise argparse.ArgumentTypeError(f"must be an angle in degrees in [0, 90) or 'off', got '{text}'")
-    return value
+_pregrasp_mm = _number_or("open", 0.0, None, "a margin in mm >= 0")              # 'open': fully open
+_support_tilt_deg = _number_or("off", 0.0, 90.0, "an angle in degrees in [0, 90)")  # 'off': no raise
 
 
 def _planner_config(args):
