@@ -42,6 +42,7 @@ from scipy.spatial import ConvexHull, QhullError
 from opgrasp.errors import OpgraspError
 from opgrasp.experiments import criterion as crit
 from opgrasp.experiments import noslip as noslip_study
+from opgrasp.experiments import simulated
 from opgrasp.experiments import reached
 from opgrasp.experiments.heldout import analyse_heldout, render_heldout
 from opgrasp.planner.config import config_from_dict, config_to_dict
@@ -794,6 +795,7 @@ def reanalyse(out_dir: Path, replay: bool = False) -> dict:
         reached.write(path, reached.reached_table(objects, cfg))
     _add_reached(report, cols, reached.expand(reached.read(path), cols), cfg, out_dir)
     _add_noslip(report, out_dir)
+    _add_simulated(report, cols, out_dir)
     if replay:
         report["reversal_replay"] = dict(replay_reversals(objects, cols, cfg), noslip=cfg.replay_noslip)
     report["figures"] = write_figures(cols, report, out_dir)
@@ -818,6 +820,17 @@ def _add_noslip(report: dict, out_dir: Path) -> None:
     """The folder's noslip measurements (experiments/noslip.py writes noslip_*.json) and their finding."""
     report["noslip"] = [json.loads(p.read_text()) for p in sorted(out_dir.glob("noslip_*.json"))]
     report["findings"] += noslip_study.finding(report["noslip"])
+
+
+def _add_simulated(report: dict, cols: dict, out_dir: Path) -> None:
+    """experiments/simulated.py's scoring trials (DIR/study_simulated.json.gz), where DIR has them."""
+    path = out_dir / simulated.SIMULATED_FILE
+    if not path.exists():
+        report.pop("simulated", None)
+        return
+    sim, meta = simulated.read(path)
+    report["simulated"] = {"meta": meta, **simulated.analyse(cols, report, sim, meta["trials"])}
+    report["findings"] += simulated.findings(report["simulated"])
 
 
 def _f(v, d=2):
@@ -940,6 +953,7 @@ def render_markdown(r: dict) -> str:
     L += render_heldout(r["heldout"]) if r.get("heldout") else []
     ceiling = {k: e.get("pose_ceiling_loo") for k, e in (r.get("heldout") or {}).get("regimes", {}).items()}
     L += reached.render_reached(r.get("reached"), ceiling)
+    L += simulated.render(r.get("simulated"))
     L += render_replay(r.get("reversal_replay"))
     for run in r.get("noslip") or []:
         L += noslip_study.render(run)

@@ -98,6 +98,14 @@ def test_quick_study_writes_its_report(tmp_path):
     assert path.read_bytes() == data and again["reached"]["band"] == report["reached"]["band"]
     assert "Noslip against the friction reversals" in (tmp_path / "study.md").read_text()
     assert any(x.startswith("Noslip (3 iterations") for x in again["findings"])
+    # the simulator as the criterion: fresh scoring trials of every pose, folded into the report
+    from opgrasp.experiments import simulated
+    simulated.run(tmp_path, "all", trials=2, workers=1)
+    third = reanalyse(tmp_path)
+    sim = third["simulated"]
+    assert set(sim["regimes"]) <= {r["name"] for r in cfg.regimes()} and sim["trials"] == 2
+    assert all(0 <= e["auc"]["sim_regime"]["auc"] <= 1 for e in sim["regimes"].values())
+    assert "The simulator as the criterion" in (tmp_path / "study.md").read_text()
 
 
 NOSLIP = {"machine": {"mujoco": "4.1.0", "cpu": "x"}, "force": 5.0, "mass_scale": 1.0, "frictions": [0.3, 1.0],
