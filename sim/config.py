@@ -109,6 +109,12 @@ class PhysicsConfig:
     coacd_max_hull_vertices: int | None = None  # per-part vertex bound (coacd decimate); None: unbounded
     mesh_hull_vertices: int | None = None       # MuJoCo's maxhullvert for object meshes; None: the whole hull
                                                 # (64 saved only 5-15 % of trial time on the everyday meshes)
+    # m; a convex part whose oriented bounding box has every corner within this of the part is
+    # simulated as a MuJoCo box (analytic sphere-box and box-box contacts instead of the general
+    # convex test, issue 12): every face moves by at most this, below the pad points' 0.25 mm
+    # standoff. Machined parts (the L-bracket's two) qualify; rounded or scanned boxes do not
+    # (tea box 4.5 mm, phone 3.0). None: every part stays a mesh.
+    box_part_max_gap: float | None = 0.0002
 
     def __post_init__(self):
         positive = ("timestep", "impratio", "pad_kp", "close_time", "hand_kp", "hand_force_limit",
@@ -137,6 +143,8 @@ class PhysicsConfig:
             raise OpgraspError("record_every must be >= 1 step")
         if len(self.pad_points) != 2 or min(self.pad_points) < 0 or (0 in self.pad_points) != (max(self.pad_points) == 0):
             raise OpgraspError("pad_points must be (across, along) counts > 0, or (0, 0) for a plain box pad")
+        if self.box_part_max_gap is not None and not self.box_part_max_gap >= 0:
+            raise OpgraspError(f"physics box_part_max_gap must be >= 0 m (or None), got {self.box_part_max_gap}")
         for name in ("coacd_max_hull_vertices", "mesh_hull_vertices"):
             if getattr(self, name) is not None and not int(getattr(self, name)) >= 4:
                 raise OpgraspError(f"{name} must be >= 4 (a tetrahedron), or None")

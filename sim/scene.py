@@ -25,7 +25,8 @@ its quarter-centres (`PhysicsConfig.pad_points`; why: `_PAD_POINTS_WHY` below, t
 Object: a free body. Builtin parts become MuJoCo primitives (box, cylinder, sphere; a dome is a
 single convex mesh); any other mesh becomes its convex hull when the hull stays within
 `single_hull_max_gap` of it, else convex parts by `coacd`; both cached on disk under
-~/.cache/opgrasp/coacd keyed by the mesh hash and the settings. Mass, centre of mass and inertia
+~/.cache/opgrasp/coacd keyed by the mesh hash and the settings. A part that is a box to within
+`box_part_max_gap` (a machined part) becomes a MuJoCo box, whose contacts are analytic. Mass, centre of mass and inertia
 are set explicitly from the original watertight mesh and the object's mass (issue 9).
 """
 from __future__ import annotations
@@ -214,6 +215,25 @@ def _coacd(verts: np.ndarray, faces: np.ndarray, p: PhysicsConfig) -> list:
     return [(np.asarray(v, dtype=float), np.asarray(f, dtype=np.int32)) for v, f in parts]
 
 
+def box_of_part(vertices: np.ndarray, max_gap: float | None):
+    """(centre (3,), rotation (3, 3), half extents (3,)) of the part's oriented bounding box when
+    every box corner lies within `max_gap` of a part vertex (then the part, inside its box, is the
+    box to within `max_gap` everywhere); else None."""
+    import trimesh
+    v = np.asarray(vertices, dtype=float)
+    if max_gap is None or len(v) < 8:
+        return None
+    to_origin, extents = trimesh.bounds.oriented_bounds(v)
+    frame = np.linalg.inv(to_origin)
+    rot, centre = frame[:3, :3], frame[:3, 3]
+    if np.linalg.det(rot) < 0:
+        rot = rot * np.array([1.0, 1.0, -1.0])          # a right-handed frame for the quaternion
+    half = 0.5 * np.asarray(extents, dtype=float)
+    corners = centre + (np.array(np.meshgrid(*[(-1.0, 1.0)] * 3)).reshape(3, -1).T * half) @ rot.T
+    gap = np.linalg.norm(corners[:, None] - v[None], axis=2).min(axis=1).max()
+    return (centre, rot, half) if gap <= max_gap else None
+
+
 def _add_object(spec: mujoco.MjSpec, obj, physics: PhysicsConfig):
     density = physics.density if physics.density is not None else obj.density
     mass = float(obj.mesh.volume * density)
@@ -264,6 +284,14 @@ def _add_object(spec: mujoco.MjSpec, obj, physics: PhysicsConfig):
                 raise OpgraspError(f"unknown part type '{kind}'; use box, cylinder, sphere, dome or hull")
     else:
         for i, (v, f) in enumerate(convex_parts(obj.mesh, physics)):
+            box = box_of_part(v, physics.box_part_max_gap)
+            if box is not None:                  # a machined part: an analytic box (issue 12)
+                centre, rot, half = box
+                quat = np.zeros(4)
+                mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).ravel())
+                geom(f"object_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=centre.tolist(), quat=quat.tolist(),
+                     size=half.tolist())
+                continue
             mesh = spec.add_mesh(name=f"object_mesh_{i}", uservert=v.ravel().tolist(),
                                  userface=f.ravel().tolist())
             mesh.maxhullvert = int(physics.mesh_hull_vertices or -1)

@@ -139,3 +139,40 @@ def test_bad_physics_values_are_refused():
     with pytest.raises(OpgraspError, match="single_hull_gap_percentile"):
         PhysicsConfig(single_hull_gap_percentile=0.0)
     assert dataclasses.asdict(PhysicsConfig())["friction"] == (1.0, 0.002, 1e-4)
+
+
+def test_a_part_that_is_a_box_becomes_a_mujoco_box():
+    from opgrasp.sim.scene import box_of_part
+    rot = trimesh.transformations.rotation_matrix(0.4, [1.0, 2.0, 0.5])
+    rot[:3, 3] = (0.01, -0.02, 0.03)
+    part = trimesh.creation.box([0.01, 0.03, 0.07]).apply_transform(rot)
+    centre, frame, half = box_of_part(part.vertices, 0.0002)
+    assert np.allclose(centre, rot[:3, 3]) and np.isclose(np.linalg.det(frame), 1.0)
+    assert np.allclose(np.sort(half), [0.005, 0.015, 0.035])
+    assert box_of_part(part.vertices, None) is None
+    # a box with one corner cut off 1.5 mm along its edges, a cylinder and a capsule are not boxes
+    corners = trimesh.creation.box([0.03, 0.03, 0.03]).vertices
+    tip = np.argmax(corners.sum(axis=1))
+    cut = np.vstack([np.delete(corners, tip, axis=0), corners[tip] - 0.0015 * np.eye(3)])
+    assert box_of_part(cut, 0.0002) is None and box_of_part(cut, 0.002) is not None
+    assert box_of_part(trimesh.creation.cylinder(0.02, 0.05).vertices, 0.0002) is None
+    rounded = trimesh.creation.capsule(0.03, 0.01)
+    assert box_of_part(rounded.vertices, 0.0002) is None
+
+
+def test_the_l_bracket_is_two_boxes_and_a_scanned_box_stays_a_mesh():
+    from opgrasp.planner.objects import resolve_object
+    for name, boxes, meshes in (("l_bracket", 2, 0), ("tea_box", 0, 1)):
+        scene = build_scene(resolve_object(f"everyday:{name}"), GRIPPER, protocol="float")
+        m = scene.model
+        types = m.geom_type[scene.geom_role == ROLE_OBJECT]
+        assert (np.count_nonzero(types == mujoco.mjtGeom.mjGEOM_BOX),
+                np.count_nonzero(types == mujoco.mjtGeom.mjGEOM_MESH)) == (boxes, meshes), name
+    # the boxes fill the bracket: 2 x (10 x 30 x 70 mm and 10 x 30 x 120 mm), the L's volume
+    obj = resolve_object("everyday:l_bracket")
+    scene = build_scene(obj, GRIPPER, protocol="float")
+    sizes = scene.model.geom_size[scene.geom_role == ROLE_OBJECT]
+    assert np.sum(8 * np.prod(sizes, axis=1)) == pytest.approx(obj.mesh.volume, rel=0.005)
+    # as meshes when asked
+    plain = build_scene(obj, GRIPPER, dataclasses.replace(PhysicsConfig(), box_part_max_gap=None), protocol="float")
+    assert np.all(plain.model.geom_type[plain.geom_role == ROLE_OBJECT] == mujoco.mjtGeom.mjGEOM_MESH)
