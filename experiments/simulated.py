@@ -222,6 +222,37 @@ def findings(a: dict | None) -> list[str]:
             f"fixed physics, {min(ship):.2f}-{max(ship):.2f}."] if geo else []
 
 
+def figure(a: dict, heldout: dict):
+    """Held-out AUC with its interval per band regime: the simulator's two scores beside the best
+    geometric criterion, the paper's contact area and the pose ceiling."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    band = sorted(a["band"], key=lambda k: a["regimes"][k]["success_rate"])
+    x = np.arange(len(band))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    series = [("sim_regime", f"simulated, {a['trials']} draws at the regime's physics", "o",
+               [a["regimes"][k]["auc"]["sim_regime"] for k in band]),
+              ("best", "best geometric criterion (pooled)", "s",
+               [{k2: heldout["regimes"][k]["auc"][heldout["best"][k]][k2] for k2 in ("auc", "low", "high")} for k in band]),
+              ("area", "paper's contact area (cloud)", "^", [heldout["regimes"][k]["auc"]["area_cloud"] for k in band]),
+              ("sim_shipped", "validator as shipped (fixed physics)", "v",
+               [a["regimes"][k]["auc"]["sim_shipped"] for k in band])]
+    for off, (_, label, marker, e) in zip(np.linspace(-0.24, 0.24, len(series)), series):
+        y = np.array([v["auc"] for v in e], float)
+        lo, hi = np.array([v["low"] for v in e], float), np.array([v["high"] for v in e], float)
+        ax.errorbar(x + off, y, yerr=[y - lo, hi - y], fmt=marker, ms=4, capsize=2, label=label)
+    ax.plot(x, [a["regimes"][k].get("pose_ceiling_loo") or np.nan for k in band], "k_", ms=14, label="pose ceiling")
+    ax.axhline(0.9, color="k", lw=0.6, ls="--")
+    ax.set_xticks(x, [f"{k}\n{a['regimes'][k]['success_rate'] * 100:.0f} % lift" for k in band], rotation=40,
+                  ha="right", fontsize=7)
+    ax.set_ylim(0.4, 1.0)
+    ax.set_ylabel("held-out ROC AUC (object bootstrap 95 %)")
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title(f"The simulator as the criterion: the {len(band)} band regimes (30-70 % lift), reached trials", fontsize=9)
+    return fig
+
+
 def write(path: Path, sim: dict, meta: dict) -> None:
     tmp = path.with_suffix(".tmp")
     with gzip.open(tmp, "wt") as f:

@@ -1090,6 +1090,10 @@ def write_figures(cols: dict, r: dict, out_dir: Path) -> dict:
         ax.set_title(f"Planned pose against reached pose: the {len(band)} band regimes (30-70 % lift), reached trials",
                      fontsize=9)
         figs["reached"] = _savefig(fig, out_dir / "study_reached.png")
+    sim = r.get("simulated")
+    if sim and sim["band"]:      # 5. the simulator as the criterion against geometry, band regimes
+        fig = simulated.figure(sim, r["heldout"])
+        figs["simulated"] = _savefig(fig, out_dir / "study_simulated.png")
     return {k: v.name for k, v in figs.items()}
 
 
