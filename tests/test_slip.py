@@ -11,7 +11,7 @@ import pytest
 from opgrasp.experiments.slip import GRASP, mean_radius, slip_load, rig_objects, torsion_capacity
 from opgrasp.planner.gripper import load_gripper
 from opgrasp.sim import PhysicsConfig
-from opgrasp.sim.scene import convex_parts
+from opgrasp.sim.scene import box_of_part, convex_parts
 
 GRIPPER = load_gripper()
 MU, F = 1.0, GRIPPER.max_grip_force
@@ -60,7 +60,9 @@ def test_scanned_nearly_convex_box_is_one_hull_and_slips_at_the_coulomb_loads():
 
 def test_decomposed_mesh_slips_at_the_coulomb_loads():
     obj = OBJECTS["holed box"]
-    assert len(convex_parts(obj.mesh)) >= 4     # the pad face spans several convex parts
+    parts = convex_parts(obj.mesh)
+    assert len(parts) >= 4     # the pad face spans several convex parts
+    assert all(box_of_part(v, PhysicsConfig().box_part_max_gap) is None for v, _ in parts)   # all meshes
     _check(obj)
 
 
