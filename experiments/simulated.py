@@ -134,6 +134,7 @@ def score_columns(cols: dict, sim: dict, m: int | None = None) -> dict:
 def analyse(cols: dict, report: dict, sim: dict, trials: int) -> dict:
     """Per scored regime: AUC with its interval, on each object fold, per object, at m = 1, 2, 4 ...
     scoring trials, beside the pose ceiling and the best geometric criterion."""
+    from opgrasp.experiments.heldout import _per_object_auc
     cfg_seed, boot = report["config"]["seed"], report["config"]["bootstrap"]
     outcome, reg, objects = (np.asarray(cols[k]) for k in ("outcome", "regime", "object"))
     ok, reached = outcome == "lifted", ~np.isin(outcome, SET_APART)
@@ -154,7 +155,7 @@ def analyse(cols: dict, report: dict, sim: dict, trials: int) -> dict:
             lo, hi = crit.bootstrap_auc(score, y, g, boot, rng)
             e["auc"][s] = {"auc": crit.roc_auc(score, y), "low": lo, "high": hi}
             e["folds"][s] = [crit.roc_auc(score[np.isin(g, f)], y[np.isin(g, f)]) for f in report["folds"]]
-        e["per_object_auc"] = {s: _per_object(full[s][mask], ok[mask], objects[mask]) for s in SCORES}
+        e["per_object_auc"] = {s: _per_object_auc(full[s][mask], ok[mask], objects[mask]) for s in SCORES}
         e["by_trials"] = {str(m): crit.roc_auc(partial[m][mask], ok[mask]) for m in ms}
         h = held.get("regimes", {}).get(name)
         if h:
@@ -169,12 +170,6 @@ def analyse(cols: dict, report: dict, sim: dict, trials: int) -> dict:
     return {"trials": trials, "shipped_trials": len(next(v for k, v in sim.items() if k.endswith("|shipped"))[0]),
             "regimes": out, "band": scored_band, "goal_regimes": goal,
             "goal_met": bool(scored_band) and len(goal) == len(band)}
-
-
-def _per_object(score, ok, groups) -> float | None:
-    vals = [crit.roc_auc(score[groups == g], ok[groups == g]) for g in np.unique(groups)]
-    vals = [v for v in vals if v is not None]
-    return float(np.mean(vals)) if vals else None
 
 
 # ---------------------------------------------------------------- report
@@ -273,6 +268,7 @@ def run(study_dir: Path, regimes: str = "band", trials: int = 8, workers: int = 
     from opgrasp.experiments import reached, study
     from opgrasp.machine import machine_info
     from opgrasp.planner.config import config_from_dict
+    from opgrasp.sim.validate import ValidationConfig
     if regimes not in ("band", "all"):
         raise OpgraspError(f"--regimes must be band or all, got {regimes!r}")
     if int(trials) < 1 or int(workers) < 1:
@@ -283,7 +279,6 @@ def run(study_dir: Path, regimes: str = "band", trials: int = 8, workers: int = 
     chosen = [r for r in cfg.regimes() if regimes == "all" or r["name"] in report["summary"]["band"]]
     objects, _ = study.plan_objects(cfg)
     reached.check_replanned(objects, cols)
-    from opgrasp.sim.validate import ValidationConfig
     total = sum(len(o["poses"]) * (trials * len(chosen) + ValidationConfig().trials) for o in objects)
     start = time.perf_counter()
     with tqdm(total=total, unit="trial", desc="scoring trials") as bar:
