@@ -37,6 +37,16 @@ def _add_gripper(p) -> None:
     p.add_argument("--gripper", default="plate", help="plate, franka, robotiq-2f85 (assets/grippers) or a JSON path (default plate)")
 
 
+def _add_pads(p) -> None:
+    """What the pads grip with, where the user knows it: the planner's hold test and every
+    simulation (validation, the trials) then use it, and the files record it."""
+    p.add_argument("--friction", type=_friction, metavar="MU",
+                   help="sliding friction between the pads and the object (default 1.0); validation then "
+                        "draws each perturbed trial's friction in [MU/2, MU]")
+    p.add_argument("--grip-force", type=_grip_force, metavar="N",
+                   help="grip force per pad, N (default: the gripper's max_grip_force, 20 N for plate)")
+
+
 def _share(text: str) -> float:
     try:
         value = float(text)
@@ -105,6 +115,7 @@ def _add_input(p) -> None:
     p.add_argument("--normal-noise-deg", type=float, default=10.0, help="normal noise 'up to' (= 2 sigma), degrees (paper: 10)")
     p.add_argument("--position-noise-mm", type=float, default=5.0, help="position noise 'up to' (= 2 sigma), mm (paper: 5)")
     _add_gripper(p)
+    _add_pads(p)
     p.add_argument("--preset", choices=("everyday", "paper"), default="everyday",
                    help="everyday (default): thin walls, slabs and handles, torque-aware ranking; paper: "
                         "the paper's pipeline exactly (PlannerConfig.paper())")
@@ -250,13 +261,53 @@ def _number_or(word: str, low: float, high: float | None, what: str):
     return parse
 
 
+def _positive(what: str, high: float):
+    """argparse type: a finite number in (0, high]."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (math.isfinite(value) and 0 < value <= high):
+            raise argparse.ArgumentTypeError(f"must be {what} in (0, {high:g}], got '{text}'")
+        return value
+    return parse
+
+
+_friction = _positive("a sliding friction coefficient", 3.0)
+_grip_force = _positive("a force in N per pad", 5000.0)
 _pregrasp_mm = _number_or("open", 0.0, None, "a margin in mm >= 0")              # 'open': fully open
 _support_tilt_deg = _number_or("off", 0.0, 90.0, "an angle in degrees in [0, 90)")  # 'off': no raise
+
+
+def _gripper(args):
+    """The --gripper asset, with --grip-force in place of its max_grip_force."""
+    from opgrasp.planner.gripper import load_gripper
+    gripper = load_gripper(args.gripper)
+    if getattr(args, "grip_force", None) is not None:
+        gripper = dataclasses.replace(gripper, max_grip_force=float(args.grip_force))
+    return gripper
+
+
+def pad_physics(friction: float | None):
+    """(PhysicsConfig, ValidationConfig fields) for a sliding friction MU (None: the defaults): the
+    simulator's pads and object at MU, validation's perturbed friction drawn in [MU/2, MU] (the
+    default [0.5, 1] scaled)."""
+    from opgrasp.sim.config import PhysicsConfig
+    from opgrasp.sim.validate import ValidationConfig
+    if friction is None:
+        return None, {}
+    base, lo_hi = PhysicsConfig(), ValidationConfig().friction_range
+    scale = float(friction) / base.friction[0]
+    return (dataclasses.replace(base, friction=(float(friction), *base.friction[1:])),
+            {"friction_range": (lo_hi[0] * scale, lo_hi[1] * scale)})
 
 
 def _planner_config(args):
     from opgrasp.planner.config import PlannerConfig
     base = PlannerConfig.paper() if getattr(args, "preset", "everyday") == "paper" else PlannerConfig()
+    if getattr(args, "friction", None) is not None:
+        base = dataclasses.replace(base, friction=float(args.friction))
     pregrasp = getattr(args, "pregrasp_mm", None)
     if pregrasp is not None:
         base = dataclasses.replace(base, pregrasp_margin=None if pregrasp == "open" else pregrasp / 1000)
@@ -303,7 +354,7 @@ def _plan(args):
     heavy = _object_with_mass(args)     # --mass / --density: plan the object at that mass
     return plan(heavy or args.object, mesh=None if heavy else args.mesh, points=args.points, raw=args.cloud,
                 scale=None if heavy else args.scale,
-                gripper=args.gripper, config=_planner_config(args), sampling=sampling, seed=args.seed,
+                gripper=_gripper(args), config=_planner_config(args), sampling=sampling, seed=args.seed,
                 from_pose=_from_pose(args.from_pose), keep_rejected=args.keep_rejected,
                 support_below=_support_below(args), normal_k=args.normal_k, viewpoint=args.viewpoint)
 
@@ -355,7 +406,8 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
         raise OpgraspError("--validate needs the object itself (--object or --mesh), not only a cloud; "
                            "or pass --no-validate")
     protocol = protocol or default_protocol(data)       # the table rule: validate where it will be used
-    config = ValidationConfig(top=args.validate, trials=args.validate_trials, seed=args.seed,
+    physics, pads = pad_physics(getattr(args, "friction", None))
+    config = ValidationConfig(top=args.validate, trials=args.validate_trials, seed=args.seed, **pads,
                               threads=getattr(args, "workers", 1),
                               nominal=getattr(args, "validate_nominal", "gate"),
                               **({} if getattr(args, "validate_max", None) is None
@@ -365,7 +417,7 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
     obj = resolve_object(job.object_info)
     bar = _progress(min(config.top, len(job.grasps)) * config.trials, f"validating ({protocol})")
     try:
-        val = validate(job.grasps, obj, job.gripper, config, protocol=protocol, progress=bar.update)
+        val = validate(job.grasps, obj, job.gripper, config, physics=physics, protocol=protocol, progress=bar.update)
     finally:
         bar.close()
     head = [int(i) for i in val.kept_order()[:5] if i < len(val.trials)]
@@ -419,7 +471,8 @@ def _simulate(grasps_path, args, output):
     bar = _progress(total, f"simulating ({args.protocol or default_protocol(data)})")
     try:
         return simulate_file(grasps_path, protocol=args.protocol, top=args.top, workers=args.workers,
-                             out_path=output, progress=lambda done=1: bar.update(done), obj=obj)
+                             out_path=output, progress=lambda done=1: bar.update(done), obj=obj,
+                             physics=pad_physics(getattr(args, "friction", None))[0])
     finally:
         bar.close()
 
@@ -472,7 +525,7 @@ def _camera_plan(args):
         raise OpgraspError(f"{', '.join(ignored)} cannot be used with --view-from camera (the cameras give the points)")
     _check_plan_numbers(args)
     return partial_view_plan(_object_with_mass(args) or (_mesh(args) if args.mesh else args.object), views=args.views,
-                             seed=args.seed, gripper=args.gripper, planner_config=_planner_config(args),
+                             seed=args.seed, gripper=_gripper(args), planner_config=_planner_config(args),
                              support_below=_support_below(args))
 
 
@@ -686,6 +739,8 @@ def _flags_plan(p):
 def _flags_simulate(p):
     p.add_argument("grasps", metavar="FILE.grasps.json")
     _add_sim(p)
+    p.add_argument("--friction", type=_friction, metavar="MU",
+                   help="sliding friction of pads and object (default: the file's planner friction, else 1.0)")
     p.add_argument("-o", "--output", required=True, metavar="FILE.results.json")
 
 

@@ -38,6 +38,17 @@ def results_dict(grasps_file: str, protocol: str, top, obj, gripper, physics: Ph
                        "trials_per_second": round(len(trials) / wall_seconds, 2) if wall_seconds > 0 else None}}
 
 
+def file_physics(grasp_file: dict) -> PhysicsConfig | None:
+    """The default physics at the sliding friction the file's grasps were planned for (its paper
+    planner's `friction`, `opgrasp plan --friction`), or None where that is the default's."""
+    import dataclasses
+    mu = (grasp_file.get("planner") or {}).get("friction")
+    base = PhysicsConfig()
+    if mu is None or float(mu) == base.friction[0]:
+        return None
+    return dataclasses.replace(base, friction=(float(mu), *base.friction[1:]))
+
+
 def default_protocol(grasp_file: dict) -> str:
     """The rule for the table: `table` when the grasps were planned for a support, else `float`."""
     return "table" if grasp_file.get("support") else "float"
@@ -50,6 +61,7 @@ def simulate_file(grasps_path, *, protocol: str | None = None, top: int | None =
     protocol : None follows the file (`default_protocol`); `table` for grasps planned without a
         support warns (OpgraspWarning): such grasps may approach through the table.
     obj : the object to execute on (default: the file's `object.source`, by `resolve_object`).
+    physics : None: the default physics at the friction the file was planned for (`file_physics`).
     Same inputs give an identical file except the wall-clock `timing` block.
     """
     if out_path is not None:
@@ -66,7 +78,7 @@ def simulate_file(grasps_path, *, protocol: str | None = None, top: int | None =
     if out_path is not None and Path(obj.source).is_file():     # the object's mesh is an input too
         check_outputs([obj.source], [out_path])
     gripper = gripper_from_dict(data["gripper"])
-    physics = resolve(physics, gripper)
+    physics = resolve(physics or file_physics(data), gripper)
     if out_path is not None and not Path(out_path).parent.exists():
         raise OpgraspError(f"output folder {Path(out_path).parent} does not exist; create it or choose another -o")
     t0 = time.perf_counter()

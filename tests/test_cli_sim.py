@@ -72,3 +72,37 @@ def test_run_from_two_simulated_cameras_lifts_the_box(tmp_path, capsys):
     assert main(["run", "--object", "box", "--view-from", "camera", "--views", "2", "--top", "2", "-o", str(out)]) == 0
     res = json.loads((tmp_path / "cam.results.json").read_text())
     assert [t["outcome"] for t in res["trials"]] == ["lifted", "lifted"]
+
+
+def test_pads_friction_and_grip_force_reach_the_planner_the_validation_and_the_trials(tmp_path, capsys):
+    """A 0.3 kg box held by two pads: 2 mu F = 40 N at the defaults lifts it; at mu 0.3 and 2 N per
+    pad the pads can bear 1.2 N against its 2.9 N weight, so every trial drops it."""
+    runs = {}
+    for name, flags in (("default", []), ("weak", ["--friction", "0.3", "--grip-force", "2"])):
+        out = tmp_path / f"{name}.grasps.json"
+        assert main(["run", "--object", "box", "--mass", "0.3", "--top", "3", "--validate", "3",
+                     "--validate-trials", "2", "-o", str(out), *flags]) == 0
+        runs[name] = (json.loads(out.read_text()), json.loads((tmp_path / f"{name}.results.json").read_text()))
+    grasps, results = runs["weak"]
+    assert grasps["gripper"]["max_grip_force"] == 2.0 and grasps["planner"]["friction"] == 0.3
+    assert grasps["validation"]["config"]["friction_range"] == [0.15, 0.3]
+    assert grasps["validation"]["physics"]["friction"][0] == 0.3 and grasps["validation"]["physics"]["grip_force"] == 2.0
+    assert results["physics"]["friction"][0] == 0.3 and results["physics"]["grip_force"] == 2.0
+    assert results["outcomes"]["lifted"] == 0 and runs["default"][1]["outcomes"]["lifted"] == 3
+    # simulate reads the file's friction, and --friction overrides it
+    again = tmp_path / "again.results.json"
+    assert main(["simulate", str(tmp_path / "weak.grasps.json"), "--top", "1", "-o", str(again)]) == 0
+    assert json.loads(again.read_text())["physics"]["friction"][0] == 0.3
+    assert main(["simulate", str(tmp_path / "weak.grasps.json"), "--top", "1", "--friction", "1", "-o", str(again)]) == 0
+    assert json.loads(again.read_text())["physics"]["friction"][0] == 1.0
+
+
+def test_bad_pad_values_are_one_line_and_write_nothing(tmp_path, capsys):
+    out = tmp_path / "x.grasps.json"
+    for flags in (["--friction", "0"], ["--friction", "nan"], ["--grip-force", "-3"], ["--grip-force", "9e9"]):
+        try:
+            code = main(["plan", "--object", "box", "-o", str(out), *flags])
+        except SystemExit as exc:
+            code = exc.code
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and flags[0] in err[0] and not out.exists(), (flags, err)
