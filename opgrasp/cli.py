@@ -293,14 +293,13 @@ def pad_physics(friction: float | None):
     """(PhysicsConfig, ValidationConfig fields) for a sliding friction MU (None: the defaults): the
     simulator's pads and object at MU, validation's perturbed friction drawn in [MU/2, MU] (the
     default [0.5, 1] scaled)."""
-    from opgrasp.sim.config import PhysicsConfig
+    from opgrasp.sim.config import PhysicsConfig, with_sliding
     from opgrasp.sim.validate import ValidationConfig
     if friction is None:
         return None, {}
     base, lo_hi = PhysicsConfig(), ValidationConfig().friction_range
     scale = float(friction) / base.friction[0]
-    return (dataclasses.replace(base, friction=(float(friction), *base.friction[1:])),
-            {"friction_range": (lo_hi[0] * scale, lo_hi[1] * scale)})
+    return with_sliding(base, friction), {"friction_range": (lo_hi[0] * scale, lo_hi[1] * scale)}
 
 
 def _planner_config(args):

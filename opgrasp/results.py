@@ -13,7 +13,7 @@ from opgrasp.planner.gripper import gripper_from_dict
 from opgrasp.planner.objects import resolve_object
 
 from opgrasp.sim.batch import simulate
-from opgrasp.sim.config import PhysicsConfig, physics_dict, resolve
+from opgrasp.sim.config import PhysicsConfig, physics_dict, resolve, with_sliding
 from opgrasp.sim.outcome import OUTCOMES
 
 RESULTS_FORMAT = "opgrasp.results/1"
@@ -41,12 +41,11 @@ def results_dict(grasps_file: str, protocol: str, top, obj, gripper, physics: Ph
 def file_physics(grasp_file: dict) -> PhysicsConfig | None:
     """The default physics at the sliding friction the file's grasps were planned for (its paper
     planner's `friction`, `opgrasp plan --friction`), or None where that is the default's."""
-    import dataclasses
     mu = (grasp_file.get("planner") or {}).get("friction")
     base = PhysicsConfig()
     if mu is None or float(mu) == base.friction[0]:
         return None
-    return dataclasses.replace(base, friction=(float(mu), *base.friction[1:]))
+    return with_sliding(base, mu)
 
 
 def default_protocol(grasp_file: dict) -> str:

@@ -160,6 +160,12 @@ class PhysicsConfig:
         return int(math.ceil(seconds / self.timestep - 1e-9)) if seconds > 0 else 0
 
 
+def with_sliding(physics: PhysicsConfig, sliding: float) -> PhysicsConfig:
+    """`physics` with the sliding friction coefficient of pads and object (friction[0]) replaced."""
+    _, torsional, rolling = physics.friction
+    return dataclasses.replace(physics, friction=(float(sliding), torsional, rolling))
+
+
 def with_torsional(physics: PhysicsConfig, torsional: float) -> PhysicsConfig:
     """`physics` with the pads' torsional friction coefficient (m, friction[1]) replaced."""
     sliding, _, rolling = physics.friction
