@@ -126,7 +126,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
                    validate_nominal: str = "gate", eval_perturbations: int | None = None,
                    eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
                    validate_reject: float | None = None, planner_set: dict | None = None,
-                   physics_set: dict | None = None) -> dict:
+                   physics_set: dict | None = None, friction: float | None = None,
+                   grip_force: float | None = None) -> dict:
     """Everything that decides an object's files; stored in each results file and compared on resume.
 
     planner_set : {PlannerConfig field: value} over the preset (paper planner only; SI, as the
@@ -139,10 +140,14 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     sampling.points_count None: each object's paper count (builtins), else SamplingConfig's 8,400;
         the count actually used is in each object's grasp file and row (`points`).
     physics : the simulator's PhysicsConfig, so a physics change never reuses old trials.
+    friction : the pads' sliding friction MU: the paper planner's `friction`, the physics' and the
+        validation's perturbed range [MU/2, MU] (stored as `friction`); None: the defaults.
+    grip_force : N per pad in place of the gripper's max_grip_force, for planner and simulator
+        alike (stored as `grip_force`); None: the gripper's.
     """
     from opgrasp.planner.config import SamplingConfig
-    from opgrasp.planner.gripper import load_gripper
-    from opgrasp.sim.config import PROTOCOLS, physics_dict, resolve
+    from opgrasp.sim.config import PROTOCOLS, PhysicsConfig, physics_dict, resolve
+    from opgrasp.sim.validate import ValidationConfig
 
     if planner not in PLANNERS:
         raise OpgraspError(f"planner '{planner}' unknown; use one of {', '.join(PLANNERS)}")
@@ -160,13 +165,27 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     planner_set = dict(planner_set or {})
     if planner_set and planner != "paper":
         raise OpgraspError("planner settings (planner_set) apply to the paper planner only")
-    config = planner_config(planner, seed=int(seed), support=support, preset=preset, overrides=planner_set)
+    pads = {}
+    if friction is not None:
+        if not (np.isfinite(friction) and friction > 0):
+            raise OpgraspError(f"--friction must be a finite number > 0, got {friction}")
+        physics_set = {**(physics_set or {}), "friction": (float(friction), *PhysicsConfig().friction[1:])}
+        if planner == "paper":
+            planner_set["friction"] = float(friction)
+        scale = float(friction) / PhysicsConfig().friction[0]
+        pads["friction_range"] = tuple(v * scale for v in ValidationConfig().friction_range)
+    gripper_model = batch_gripper(gripper, grip_force)
+    config = planner_config(planner, seed=int(seed), support=support, preset=preset, overrides=planner_set or None)
     out = {"planner": planner, "preset": preset if planner == "paper" else None, "protocol": protocol,
            "top": top, "sample": sample, "seed": int(seed),
            "gripper": gripper, "support": support, "scale": scale,
            "sampling": {**config_to_dict(SamplingConfig()), "points_count": None},
            "planner_config": config_to_dict(config),
-           "physics": physics_dict(resolve(batch_physics(physics_set), load_gripper(gripper)))}
+           "physics": physics_dict(resolve(batch_physics(physics_set), gripper_model))}
+    if friction is not None:
+        out["friction"] = float(friction)
+    if grip_force is not None:
+        out["grip_force"] = float(grip_force)
     if planner_set:
         out["planner_set"] = _plain(planner_set)
     if physics_set:
@@ -174,7 +193,7 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
         from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
-                              nominal=validate_nominal,
+                              nominal=validate_nominal, **pads,
                               **({} if validate_max is None else {"max_candidates": int(validate_max)}),
                               **({} if validate_reject is None else {"reject_below": float(validate_reject)}))
         out["validate"] = config_to_dict(vc)
@@ -214,6 +233,17 @@ def _plain(overrides: dict) -> dict:
 def _tuples(overrides: dict | None) -> dict:
     """Overrides as the configs take them (lists from a file back to tuples)."""
     return {k: tuple(v) if isinstance(v, list) else v for k, v in (overrides or {}).items()}
+
+
+def batch_gripper(name: str, grip_force: float | None = None):
+    """The batch's gripper asset, with `grip_force` (N per pad) in place of its max_grip_force."""
+    from opgrasp.planner.gripper import load_gripper
+    gripper = load_gripper(name)
+    if grip_force is not None:
+        if not (np.isfinite(grip_force) and grip_force > 0):
+            raise OpgraspError(f"--grip-force must be a finite number > 0 N, got {grip_force}")
+        gripper = dataclasses.replace(gripper, max_grip_force=float(grip_force))
+    return gripper
 
 
 def batch_physics(overrides: dict | None):
@@ -265,12 +295,11 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     from opgrasp.planner.cloud import sample_cloud
     from opgrasp.planner.config import SamplingConfig
     from opgrasp.planner.grasps import GraspSet, grasp_file_dict
-    from opgrasp.planner.gripper import load_gripper
     from opgrasp.planner.pipeline import plan
     from opgrasp.results import results_dict
     from opgrasp.sim import resolve, simulate
 
-    gripper = load_gripper(settings["gripper"])
+    gripper = batch_gripper(settings["gripper"], settings.get("grip_force"))
     seed = settings["seed"]
     sampling = SamplingConfig(**{**settings["sampling"],
                                  "points_count": settings["sampling"]["points_count"] or obj.points_count
@@ -503,7 +532,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
               validate_nominal: str = "gate", eval_perturbations: int | None = None,
               eval_seed: int | None = None, eval_noise: str = "full", preset: str = "everyday",
               validate_reject: float | None = None, planner_set: dict | None = None,
-              physics_set: dict | None = None) -> dict:
+              physics_set: dict | None = None, friction: float | None = None,
+              grip_force: float | None = None) -> dict:
     """Plan and simulate every object, one results file each; returns the summary (also written).
 
     objects : a spec for `resolve_objects` (`everyday`, `builtin`, a folder), or a list of
@@ -527,6 +557,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
         every file as `planner_set`, e.g. {"support_margin": 0.004} for a sweep.
     physics_set : {PhysicsConfig field: value} over the default physics (SI), e.g. {"friction":
         (1.0, 0.002, 1e-4)}: validation, the trials and the held-out draws all run with it.
+    friction, grip_force : the pads' sliding friction and N per pad (`batch_settings`), for the
+        planner, the validation and the trials alike.
     eval_perturbations : M; also run the simulated top 10 under M fresh perturbations (the
         validation's distributions, all perturbed) drawn from `eval_seed` (None: seed + 1; must
         differ from the validation's seed): rows gain heldout_top1 / heldout_top10, an out-of-sample
@@ -544,7 +576,8 @@ def run_batch(objects, out_dir, *, planner: str = "paper", protocol: str = "tabl
                               validate_trials=validate_trials, validate_max=validate_max,
                               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations,
                               eval_seed=eval_seed, eval_noise=eval_noise, preset=preset,
-                              validate_reject=validate_reject, planner_set=planner_set, physics_set=physics_set)
+                              validate_reject=validate_reject, planner_set=planner_set, physics_set=physics_set,
+                              friction=friction, grip_force=grip_force)
     if isinstance(objects, (str, Path)):
         refs = resolve_objects(str(objects))
     else:

@@ -662,7 +662,8 @@ def cmd_batch(args) -> int:
                             validate_trials=args.validate_trials, validate_max=args.validate_max,
                             validate_nominal=args.validate_nominal, eval_perturbations=args.eval_perturbations,
                             eval_seed=args.eval_seed, eval_noise=args.eval_noise, preset=args.preset,
-                            validate_reject=args.validate_reject)
+                            validate_reject=args.validate_reject, friction=args.friction,
+                            grip_force=args.grip_force)
     finally:
         bar.close()
     print(summary_table(summary))
@@ -820,6 +821,7 @@ def _flags_batch(p):
     p.add_argument("--scale", type=float, help="multiply the folder's mesh coordinates by this (0.001 for mm)")
     p.add_argument("--seed", type=int, default=0, help="random seed for sampling, planning and grasp samples")
     _add_gripper(p)
+    _add_pads(p)
     validation_flags(p, default=20)
     _eval_flags(p)
 

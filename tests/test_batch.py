@@ -330,3 +330,23 @@ def test_physics_settings_over_the_default_run_every_trial_and_are_recorded(tmp_
         run_batch(["builtin:box"], tmp_path / "bad", physics_set={"grip": 10})
     with pytest.raises(OpgraspError, match="settings"):                   # a resume with other physics is refused
         run_batch(["builtin:box"], out, top=1)
+
+
+def test_pads_friction_and_grip_force_run_the_whole_batch_and_are_recorded(tmp_path):
+    """The 0.29 kg box: at mu 0.3 and 2 N per pad the pads bear 2 mu F = 1.2 N against its 2.8 N
+    weight, so every simulated grasp drops; the planner, validation and trials all used them."""
+    out = tmp_path / "weak"
+    summary = run_batch(["builtin:box"], out, top=2, validate=2, validate_trials=2, validate_max=2,
+                        friction=0.3, grip_force=2.0)
+    settings = summary["settings"]
+    assert settings["friction"] == 0.3 and settings["grip_force"] == 2.0
+    assert settings["physics"]["friction"][0] == 0.3 and settings["physics"]["grip_force"] == 2.0
+    assert settings["validate"]["friction_range"] == [0.15, 0.3]
+    data, _ = read_grasp_file(out / "box.grasps.json")
+    assert data["planner"]["friction"] == 0.3 and data["gripper"]["max_grip_force"] == 2.0
+    results = json.loads((out / "box.results.json").read_text())
+    assert results["physics"]["grip_force"] == 2.0 and results["outcomes"]["lifted"] == 0
+    with pytest.raises(OpgraspError, match="grip-force"):
+        run_batch(["builtin:box"], tmp_path / "bad", grip_force=-1.0)
+    with pytest.raises(OpgraspError, match="settings"):                   # other pads are never resumed
+        run_batch(["builtin:box"], out, top=2, validate=2, validate_trials=2, validate_max=2, friction=0.3)
