@@ -171,8 +171,18 @@ def test_the_l_bracket_is_two_boxes_and_a_scanned_box_stays_a_mesh():
     # the boxes fill the bracket: 2 x (10 x 30 x 70 mm and 10 x 30 x 120 mm), the L's volume
     obj = resolve_object("everyday:l_bracket")
     scene = build_scene(obj, GRIPPER, protocol="float")
-    sizes = scene.model.geom_size[scene.geom_role == ROLE_OBJECT]
+    m = scene.model
+    sizes = m.geom_size[scene.geom_role == ROLE_OBJECT]
     assert np.sum(8 * np.prod(sizes, axis=1)) == pytest.approx(obj.mesh.volume, rel=0.005)
+    # and they stand where the parts are: every box corner on a vertex of its part (body frame = mesh frame)
+    signs = np.array(np.meshgrid(*[(-1.0, 1.0)] * 3)).reshape(3, -1).T
+    for g, (part, _) in zip(np.flatnonzero(scene.geom_role == ROLE_OBJECT), convex_parts(obj.mesh)):
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+        corners = m.geom_pos[g] + (signs * m.geom_size[g]) @ rot.reshape(3, 3).T
+        gap = np.linalg.norm(corners[:, None] - part[None], axis=2).min(axis=1).max()
+        assert gap < 0.0002, gap
+        assert np.all(obj.mesh.bounds[0] - 1e-6 <= corners) and np.all(corners <= obj.mesh.bounds[1] + 1e-6)
     # as meshes when asked
     plain = build_scene(obj, GRIPPER, dataclasses.replace(PhysicsConfig(), box_part_max_gap=None), protocol="float")
     assert np.all(plain.model.geom_type[plain.geom_role == ROLE_OBJECT] == mujoco.mjtGeom.mjGEOM_MESH)
