@@ -829,6 +829,11 @@ def _add_simulated(report: dict, cols: dict, out_dir: Path) -> None:
         report.pop("simulated", None)
         return
     sim, meta = simulated.read(path)
+    if meta.get("study") not in (None, simulated.study_digest(cols)):
+        report.pop("simulated", None)     # drawn for another run of the study: rerun experiments/simulated.py
+        report["findings"].append(f"{simulated.SIMULATED_FILE} belongs to another run of the study and is left out; "
+                                  "rerun `python -m opgrasp.experiments.simulated DIR`.")
+        return
     report["simulated"] = {"meta": meta, **simulated.analyse(cols, report, sim, meta["trials"])}
     report["findings"] += simulated.findings(report["simulated"])
 

@@ -146,8 +146,9 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         alike (stored as `grip_force`); None: the gripper's.
     """
     from opgrasp.planner.config import SamplingConfig
-    from opgrasp.sim.config import PROTOCOLS, PhysicsConfig, physics_dict, resolve
-    from opgrasp.sim.validate import ValidationConfig
+    from opgrasp.planner.gripper import load_gripper, with_grip_force
+    from opgrasp.sim.config import PROTOCOLS, PhysicsConfig, physics_dict, resolve, with_sliding
+    from opgrasp.sim.validate import ValidationConfig, friction_range_for
 
     if planner not in PLANNERS:
         raise OpgraspError(f"planner '{planner}' unknown; use one of {', '.join(PLANNERS)}")
@@ -167,14 +168,19 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         raise OpgraspError("planner settings (planner_set) apply to the paper planner only")
     pads = {}
     if friction is not None:
-        if not (np.isfinite(friction) and friction > 0):
-            raise OpgraspError(f"--friction must be a finite number > 0, got {friction}")
-        physics_set = {**(physics_set or {}), "friction": (float(friction), *PhysicsConfig().friction[1:])}
-        if planner == "paper":
-            planner_set["friction"] = float(friction)
-        scale = float(friction) / PhysicsConfig().friction[0]
-        pads["friction_range"] = tuple(v * scale for v in ValidationConfig().friction_range)
-    gripper_model = batch_gripper(gripper, grip_force)
+        if not (np.isfinite(friction) and 0 < friction <= 3):
+            raise OpgraspError(f"--friction must be a sliding friction coefficient in (0, 3], got {friction}")
+        if planner != "paper":
+            raise OpgraspError("--friction applies to the paper planner (the antipodal baseline keeps its own "
+                               "friction cone); run the baseline at other physics with physics_set")
+        if "friction" in planner_set:
+            raise OpgraspError("give the pads' friction once: --friction or planner_set's friction, not both")
+        # the sliding coefficient replaced, the physics_set's torsional and rolling ones kept
+        physics_set = {**(physics_set or {}), "friction": with_sliding(batch_physics(physics_set) or PhysicsConfig(),
+                                                                       friction).friction}
+        planner_set["friction"] = float(friction)
+        pads["friction_range"] = friction_range_for(friction)
+    gripper_model = with_grip_force(load_gripper(gripper), grip_force)
     config = planner_config(planner, seed=int(seed), support=support, preset=preset, overrides=planner_set or None)
     out = {"planner": planner, "preset": preset if planner == "paper" else None, "protocol": protocol,
            "top": top, "sample": sample, "seed": int(seed),
@@ -200,7 +206,8 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if eval_perturbations:   # held-out evaluation: the simulated head under M fresh perturbations (issue 9)
         from opgrasp.sim.batch import heldout_config
         from opgrasp.sim.validate import ValidationConfig
-        base = config_from_dict(ValidationConfig, out["validate"]) if validate else None
+        base = config_from_dict(ValidationConfig, out["validate"]) if validate else \
+            (ValidationConfig(**pads) if pads else None)     # --friction's range without validation too
         hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base,
                             noise=eval_noise, friction=out["physics"]["friction"][0])
         out["heldout"] = {**{k: v for k, v in config_to_dict(hc).items() if k in HELDOUT_KEYS}, "noise": eval_noise}
@@ -233,17 +240,6 @@ def _plain(overrides: dict) -> dict:
 def _tuples(overrides: dict | None) -> dict:
     """Overrides as the configs take them (lists from a file back to tuples)."""
     return {k: tuple(v) if isinstance(v, list) else v for k, v in (overrides or {}).items()}
-
-
-def batch_gripper(name: str, grip_force: float | None = None):
-    """The batch's gripper asset, with `grip_force` (N per pad) in place of its max_grip_force."""
-    from opgrasp.planner.gripper import load_gripper
-    gripper = load_gripper(name)
-    if grip_force is not None:
-        if not (np.isfinite(grip_force) and grip_force > 0):
-            raise OpgraspError(f"--grip-force must be a finite number > 0 N, got {grip_force}")
-        gripper = dataclasses.replace(gripper, max_grip_force=float(grip_force))
-    return gripper
 
 
 def batch_physics(overrides: dict | None):
@@ -295,11 +291,12 @@ def compute_object(name: str, obj, settings: dict) -> dict:
     from opgrasp.planner.cloud import sample_cloud
     from opgrasp.planner.config import SamplingConfig
     from opgrasp.planner.grasps import GraspSet, grasp_file_dict
+    from opgrasp.planner.gripper import load_gripper, with_grip_force
     from opgrasp.planner.pipeline import plan
     from opgrasp.results import results_dict
     from opgrasp.sim import resolve, simulate
 
-    gripper = batch_gripper(settings["gripper"], settings.get("grip_force"))
+    gripper = with_grip_force(load_gripper(settings["gripper"]), settings.get("grip_force"))
     seed = settings["seed"]
     sampling = SamplingConfig(**{**settings["sampling"],
                                  "points_count": settings["sampling"]["points_count"] or obj.points_count

@@ -282,24 +282,18 @@ _support_tilt_deg = _number_or("off", 0.0, 90.0, "an angle in degrees in [0, 90)
 
 def _gripper(args):
     """The --gripper asset, with --grip-force in place of its max_grip_force."""
-    from opgrasp.planner.gripper import load_gripper
-    gripper = load_gripper(args.gripper)
-    if getattr(args, "grip_force", None) is not None:
-        gripper = dataclasses.replace(gripper, max_grip_force=float(args.grip_force))
-    return gripper
+    from opgrasp.planner.gripper import load_gripper, with_grip_force
+    return with_grip_force(load_gripper(args.gripper), getattr(args, "grip_force", None))
 
 
 def pad_physics(friction: float | None):
     """(PhysicsConfig, ValidationConfig fields) for a sliding friction MU (None: the defaults): the
-    simulator's pads and object at MU, validation's perturbed friction drawn in [MU/2, MU] (the
-    default [0.5, 1] scaled)."""
+    simulator's pads and object at MU, validation's perturbed friction drawn in [MU/2, MU]."""
     from opgrasp.sim.config import PhysicsConfig, with_sliding
-    from opgrasp.sim.validate import ValidationConfig
+    from opgrasp.sim.validate import friction_range_for
     if friction is None:
         return None, {}
-    base, lo_hi = PhysicsConfig(), ValidationConfig().friction_range
-    scale = float(friction) / base.friction[0]
-    return with_sliding(base, friction), {"friction_range": (lo_hi[0] * scale, lo_hi[1] * scale)}
+    return with_sliding(PhysicsConfig(), friction), {"friction_range": friction_range_for(friction)}
 
 
 def _planner_config(args):
@@ -574,13 +568,13 @@ def cmd_view(args):
     from opgrasp.planner.grasps import read_grasp_file
     from opgrasp.planner.gripper import gripper_from_dict
     from opgrasp.planner.objects import resolve_object
-    from opgrasp.results import default_protocol
+    from opgrasp.results import default_protocol, file_physics
     from opgrasp.sim.viewer import view_trial
     data, grasps = read_grasp_file(args.grasps)
     if not 0 <= args.index < len(grasps):
         raise OpgraspError(f"--index {args.index} is out of range: the file holds {len(grasps)} grasps")
     view_trial(resolve_object(data["object"], base=Path(args.grasps).parent), gripper_from_dict(data["gripper"]),
-               grasps.poses[args.index], protocol=args.protocol or default_protocol(data),
+               grasps.poses[args.index], physics=file_physics(data), protocol=args.protocol or default_protocol(data),
                opening=float(grasps.openings[args.index]))
     return 0
 

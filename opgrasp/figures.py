@@ -139,13 +139,14 @@ def render_grasp_file(grasps_path, index: int, out_path, *, protocol: str | None
 
     Returns the `opgrasp.sim.render.Rendering` (frames, outcome), or None where no OpenGL context
     opens (an OpgraspWarning says so). The object and gripper come from the grasp file; the
-    protocol defaults to the table rule (`table` when the file records a support, else `float`).
+    protocol defaults to the table rule (`table` when the file records a support, else `float`), the
+    physics to the friction the file was planned for (`results.file_physics`).
     """
     from opgrasp.errors import OpgraspError
     from opgrasp.planner.grasps import read_grasp_file
     from opgrasp.planner.gripper import gripper_from_dict
     from opgrasp.planner.objects import resolve_object
-    from opgrasp.results import default_protocol
+    from opgrasp.results import default_protocol, file_physics
     from opgrasp.sim.render import render_trial
 
     data, grasps = read_grasp_file(grasps_path)
@@ -153,7 +154,8 @@ def render_grasp_file(grasps_path, index: int, out_path, *, protocol: str | None
         raise OpgraspError(f"--index {index} is out of range: {grasps_path} holds {len(grasps)} grasps")
     obj = resolve_object(data["object"], base=Path(grasps_path).parent)
     return render_trial(obj, gripper_from_dict(data["gripper"]), grasps.poses[int(index)], out_path,
-                        protocol=protocol or default_protocol(data), physics=physics, config=config, title=f"{obj.name} #{int(index)}",
+                        protocol=protocol or default_protocol(data), physics=physics or file_physics(data), config=config,
+                        title=f"{obj.name} #{int(index)}",
                         opening=float(grasps.openings[int(index)]))
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -66,6 +66,15 @@ class Gripper:
         """Every field; an absent optional one (None) is left out, as in the asset."""
         return {f.name: getattr(self, f.name) for f in fields(self)
                 if not (f.name in OPTIONAL and getattr(self, f.name) is None)}
+
+
+def with_grip_force(gripper: Gripper, grip_force: float | None) -> Gripper:
+    """`gripper` with `grip_force` (N per plate) as its max_grip_force; None: unchanged."""
+    if grip_force is None:
+        return gripper
+    if not (math.isfinite(grip_force) and grip_force > 0):
+        raise OpgraspError(f"--grip-force must be a finite number > 0 N, got {grip_force}")
+    return replace(gripper, max_grip_force=float(grip_force))
 
 
 def gripper_names() -> list[str]:

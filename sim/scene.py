@@ -215,14 +215,30 @@ def _coacd(verts: np.ndarray, faces: np.ndarray, p: PhysicsConfig) -> list:
     return [(np.asarray(v, dtype=float), np.asarray(f, dtype=np.int32)) for v, f in parts]
 
 
+# A machined part's hull has 8 to a couple of dozen vertices (the L-bracket's 9 and 11). The fit
+# (trimesh's rotating-calipers search) costs 3-6 ms even then, so larger hulls, which are curved
+# parts, are never tried, and a process fits each part once (`_BOXES`).
+_BOX_PART_MAX_VERTICES = 24
+_BOXES: dict = {}
+
+
 def box_of_part(vertices: np.ndarray, max_gap: float | None):
     """(centre (3,), rotation (3, 3), half extents (3,)) of the part's oriented bounding box when
     every box corner lies within `max_gap` of a part vertex (then the part, inside its box, is the
-    box to within `max_gap` everywhere); else None."""
-    import trimesh
-    v = np.asarray(vertices, dtype=float)
-    if max_gap is None or len(v) < 8:
+    box to within `max_gap` everywhere) and the box is thicker than `max_gap`; else None."""
+    v = np.ascontiguousarray(vertices, dtype=float)
+    if max_gap is None or not 8 <= len(v) <= _BOX_PART_MAX_VERTICES:
         return None
+    key = (hashlib.sha1(v.tobytes()).hexdigest(), float(max_gap))
+    if key not in _BOXES:
+        if len(_BOXES) > 4096:
+            _BOXES.clear()
+        _BOXES[key] = _fit_box(v, float(max_gap))
+    return _BOXES[key]
+
+
+def _fit_box(v: np.ndarray, max_gap: float):
+    import trimesh
     to_origin, extents = trimesh.bounds.oriented_bounds(v)
     frame = np.linalg.inv(to_origin)
     rot, centre = frame[:3, :3], frame[:3, 3]
@@ -231,7 +247,7 @@ def box_of_part(vertices: np.ndarray, max_gap: float | None):
     half = 0.5 * np.asarray(extents, dtype=float)
     corners = centre + (np.array(np.meshgrid(*[(-1.0, 1.0)] * 3)).reshape(3, -1).T * half) @ rot.T
     gap = np.linalg.norm(corners[:, None] - v[None], axis=2).min(axis=1).max()
-    return (centre, rot, half) if gap <= max_gap else None
+    return (centre, rot, half) if gap <= max_gap and half.min() > max_gap else None   # a flat part stays a mesh
 
 
 def _add_object(spec: mujoco.MjSpec, obj, physics: PhysicsConfig):

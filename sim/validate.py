@@ -102,6 +102,14 @@ class ValidationConfig:
             raise OpgraspError(f"validation reject_below must be in [0, 1] (or None), got {self.reject_below}")
 
 
+def friction_range_for(sliding: float) -> tuple:
+    """The validation's perturbed-friction range for pads of sliding friction `sliding`: the
+    default range (for the default 1.0) scaled by sliding / 1.0, i.e. [MU/2, MU]."""
+    lo, hi = ValidationConfig().friction_range
+    ratio = float(sliding) / PhysicsConfig().friction[0]
+    return (lo * ratio, hi * ratio)
+
+
 @dataclass(frozen=True)
 class Perturbations:
     """N perturbations: position (N, 3) m and rotation vector (N, 3) rad in the gripper frame,

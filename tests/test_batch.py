@@ -348,5 +348,15 @@ def test_pads_friction_and_grip_force_run_the_whole_batch_and_are_recorded(tmp_p
     assert results["physics"]["grip_force"] == 2.0 and results["outcomes"]["lifted"] == 0
     with pytest.raises(OpgraspError, match="grip-force"):
         run_batch(["builtin:box"], tmp_path / "bad", grip_force=-1.0)
+    with pytest.raises(OpgraspError, match="paper planner"):
+        run_batch(["builtin:box"], tmp_path / "bad", planner="antipodal", friction=0.5)
+    # the settings keep everything else: the mesh scale, the physics_set's torsional coefficient, and
+    # the held-out draws take the pads' friction range without validation too
+    from opgrasp.batch import batch_settings
+    s = batch_settings(friction=0.5, scale=0.001, physics_set={"friction": (1.0, 0.001, 1e-4)},
+                       eval_perturbations=4)
+    assert s["scale"] == 0.001 and s["physics"]["friction"] == [0.5, 0.001, 1e-4]
+    assert s["heldout"]["friction_range"] == [0.25, 0.5]
+    assert batch_settings(friction=0.5, scale=0.001) != batch_settings(friction=0.5, scale=0.002)
     with pytest.raises(OpgraspError, match="settings"):                   # other pads are never resumed
         run_batch(["builtin:box"], out, top=2, validate=2, validate_trials=2, validate_max=2, friction=0.3)

@@ -150,6 +150,20 @@ def test_a_part_that_is_a_box_becomes_a_mujoco_box():
     assert np.allclose(centre, rot[:3, 3]) and np.isclose(np.linalg.det(frame), 1.0)
     assert np.allclose(np.sort(half), [0.005, 0.015, 0.035])
     assert box_of_part(part.vertices, None) is None
+    # the box's corners are the part's: the frame and the centre, not only the extents
+    signs = np.array(np.meshgrid(*[(-1.0, 1.0)] * 3)).reshape(3, -1).T
+    corners = centre + (signs * half) @ frame.T
+    assert np.linalg.norm(corners[:, None] - part.vertices[None], axis=2).min(axis=1).max() < 1e-9
+    # and MuJoCo places it there: a scene of the rotated box has its geom's corners on the part
+    scene = build_scene(ObjectModel(name="rbox", source="test", mesh=part, density=500.0), GRIPPER, protocol="float")
+    g = int(np.flatnonzero(scene.geom_role == ROLE_OBJECT)[0])
+    assert scene.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, scene.model.geom_quat[g])
+    placed = scene.model.geom_pos[g] + (signs * scene.model.geom_size[g]) @ mat.reshape(3, 3).T
+    assert np.linalg.norm(placed[:, None] - part.vertices[None], axis=2).min(axis=1).max() < 1e-6
+    # a flat part (a 0.1 mm sheet) stays a mesh
+    assert box_of_part(trimesh.creation.box([0.03, 0.02, 0.0001]).vertices, 0.0002) is None
     # a box with one corner cut off 1.5 mm along its edges, a cylinder and a capsule are not boxes
     corners = trimesh.creation.box([0.03, 0.03, 0.03]).vertices
     tip = np.argmax(corners.sum(axis=1))

@@ -103,7 +103,8 @@ def test_quick_study_writes_its_report(tmp_path):
     simulated.run(tmp_path, "all", trials=2, workers=1)
     third = reanalyse(tmp_path)
     sim = third["simulated"]
-    assert set(sim["regimes"]) <= {r["name"] for r in cfg.regimes()} and sim["trials"] == 2
+    assert sim["regimes"] and set(sim["regimes"]) <= {r["name"] for r in cfg.regimes()} and sim["trials"] == 2
+    assert all(set(e["auc"]) == set(simulated.SCORES) for e in sim["regimes"].values())
     assert all(0 <= e["auc"]["sim_regime"]["auc"] <= 1 for e in sim["regimes"].values())
     assert "The simulator as the criterion" in (tmp_path / "study.md").read_text()
 
