@@ -37,6 +37,13 @@ class PhysicsConfig:
     # measured 2.3-2.5 % less CPU per L-bracket trial (mujoco 4.1.0, 160 trials, outcomes identical,
     # final qpos within 1e-5 m), ~6 % on a quiet machine with 4.0.1; MJWarp has no islands at all.
     islands: bool = False
+    # MuJoCo's midphase (a bounding-volume tree over each body's geoms) pays where a body has many:
+    # a decomposed mesh. Against a one-part object the pads' five geoms meet one geom either way, and
+    # the tree walk costs more than testing the pairs: off measured 3-6 % less CPU per trial (box 3 %,
+    # cylinder 5-6 %, a one-hull soda can 4 %; L-bracket, two boxes, the same; a two-hull mesh +6 %),
+    # every outcome, lift and slip identical (MuJoCo orders the contacts as without the tree;
+    # experiments/engine_options.py). None: off for a one-part object, on otherwise.
+    midphase: bool | None = None
     # -- contact: friction coefficients (sliding, torsional m, rolling m). Sliding 1.0 as ACRONYM and
     # GraspDataGen; rolling 1e-4 m as robosuite's table. Torsional 0.002 m: where a rigid plate meets a
     # rounded face at one point, this alone resists a turn, and a rubber pad's Hertz contact resists up

@@ -420,6 +420,9 @@ def build_spec(obj, gripper, physics: PhysicsConfig | None = None, protocol: str
         table.contype, table.conaffinity = 1, 1
     mass, com = _add_object(spec, obj, physics)
     target = _add_gripper(spec, gripper, physics)
+    one_part = len(spec.body("object").geoms) == 1
+    if not (physics.midphase if physics.midphase is not None else not one_part):
+        opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)   # config.py: the same contacts, cheaper
     return spec, physics, mass, com, target
 
 

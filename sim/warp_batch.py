@@ -71,6 +71,7 @@ def run_trials_warp(scene: Scene, poses, *, friction=None, mass_scale=None, open
               for i in range(n)]
     host = copy.copy(trials[0].model)     # trial 0's values; the fields that differ are batched below
     host.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)   # unsupported; MJWarp never resets
+    host.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)    # a CPU collider choice (scene.py)
     for t in trials:
         t.model.opt.disableflags = host.opt.disableflags
     fields = _batched_fields(mjw, [t.model for t in trials])

@@ -45,6 +45,22 @@ def test_constraint_islands_are_off_unless_asked_for():
     assert not build_scene(load_builtin("box"), GRIPPER, PhysicsConfig(islands=True)).model.opt.disableflags & bit
 
 
+def test_midphase_is_off_for_a_one_part_object_and_changes_nothing():
+    """The bounding-volume tree pays only over many geoms: off for a one-part object (the same
+    contacts in the same order, so the same trial to the last digit), on for a decomposed one."""
+    from opgrasp import plan
+    from opgrasp.sim.batch import trial_result
+    bit = int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    box, stacked = load_builtin("box"), load_builtin("stacked-cylinders")
+    assert build_scene(box, GRIPPER).model.opt.disableflags & bit
+    assert not build_scene(stacked, GRIPPER).model.opt.disableflags & bit          # two parts
+    assert build_scene(stacked, GRIPPER, PhysicsConfig(midphase=False)).model.opt.disableflags & bit
+    pose = plan("box", seed=0).grasps.poses[0]
+    off = trial_result(build_scene(box, GRIPPER), pose)
+    on = trial_result(build_scene(box, GRIPPER, PhysicsConfig(midphase=True)), pose)
+    assert off["outcome"] == "lifted" and off == on
+
+
 def test_object_mass_and_inertia_come_from_the_mesh_and_density():
     box = load_builtin("box")                                   # 8 x 12 x 16 cm, 0.29 kg
     scene = build_scene(box, GRIPPER, PhysicsConfig(density=500.0))
