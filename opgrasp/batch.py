@@ -98,7 +98,7 @@ def _index_entries(index: Path) -> dict:
 
 def load_indexed(index: Path, name: str):
     """One object of a folder's `objects.json` (file, scale, density) as an ObjectModel named `name`."""
-    from opgrasp.planner.objects import load_mesh
+    from opgrasp.planner.objects import hull_parts, load_mesh
     entries = _index_entries(index)
     if name not in entries:
         raise OpgraspError(f"object '{name}' is not in {index}; it has: {', '.join(list(entries)[:10])} ...")
@@ -106,15 +106,11 @@ def load_indexed(index: Path, name: str):
     scale = float(info.get("scale", 1.0))
     model = load_mesh(Path(index).parent / info["file"], scale=None if scale == 1.0 else scale,
                       density=float(info["density"]))
-    parts = ()
+    parts, meta = (), {"set": str(Path(index).parent), "description": info.get("description", "")}
     if info.get("collision"):   # convex collision pieces for the simulator (spares a convex decomposition)
-        try:
-            hulls = json.loads((Path(index).parent / info["collision"]).read_text())["hulls"]
-        except (OSError, ValueError, KeyError) as exc:
-            raise OpgraspError(f"cannot read {info['collision']} beside {index} ({exc}); regenerate the set") from None
-        parts = tuple({"type": "hull", "vertices": v} for v in hulls)
-    return dataclasses.replace(model, name=name, parts=parts, meta={"set": str(Path(index).parent),
-                                                                    "description": info.get("description", "")},
+        path = Path(index).parent / info["collision"]
+        parts, meta["collision"] = hull_parts(path), str(path)     # recorded in the grasp file (to_dict)
+    return dataclasses.replace(model, name=name, parts=parts, meta=meta,
                                mass_source=info.get("mass_source", f"{INDEX_FILE} density"))
 
 

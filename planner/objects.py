@@ -69,7 +69,19 @@ class ObjectModel:
                "density": self.density, "mass": self.mass, "mass_source": self.mass_source}
         if self.scale != 1.0:
             out["scale"] = self.scale
+        if self.meta.get("collision"):     # the convex pieces it was simulated with, read back by resolve_object
+            out["collision"] = self.meta["collision"]
         return out
+
+
+def hull_parts(path) -> tuple:
+    """The convex collision pieces of a `*.hulls.json` ({"hulls": [[[x, y, z], ...], ...]}, metres)
+    as `hull` parts: the simulator uses them instead of a convex decomposition."""
+    try:
+        hulls = json.loads(Path(path).read_text())["hulls"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise OpgraspError(f"cannot read the collision hulls {path} ({exc}); regenerate the set") from None
+    return tuple({"type": "hull", "vertices": v} for v in hulls)
 
 
 def with_mass(obj: ObjectModel, *, mass: float | None = None, density: float | None = None,
@@ -247,7 +259,10 @@ def resolve_object(source, *, scale: float | None = None, density=None, base=Non
         scale = source.get("scale", scale)
         density = source.get("density", density)
         mass_source = source.get("mass_source")
+        collision = source.get("collision")
         source = source["source"]
+    else:
+        collision = None
     for name, value in (("scale", scale), ("density", density)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                   or not (np.isfinite(value) and value > 0)):
@@ -280,4 +295,9 @@ def resolve_object(source, *, scale: float | None = None, density=None, base=Non
     if density is not None and float(density) != obj.density:
         obj = dataclasses.replace(obj, density=float(density),
                                   mass_source=str(mass_source or f"density {float(density):g} kg/m^3"))
+    if collision:      # a set's own convex pieces (load_indexed), as the file's trials used them
+        path = Path(collision)
+        if base is not None and not path.is_absolute() and not path.exists():
+            path = Path(base) / path
+        obj = dataclasses.replace(obj, parts=hull_parts(path), meta={**obj.meta, "collision": str(collision)})
     return obj

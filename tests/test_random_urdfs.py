@@ -240,3 +240,21 @@ def test_scale_flag_is_refused_for_an_indexed_folder(tmp_path):
     with pytest.raises(OpgraspError, match="drop --scale"):
         run_batch(str(tmp_path), tmp_path / "out", scale=0.001)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_batch_grasp_file_is_simulated_again_with_the_sets_own_hulls(tmp_path):
+    """The grasp file records the collision pieces its trials used, so `opgrasp simulate` on it
+    builds the same scene (no convex decomposition of the STL) and gives the same outcomes."""
+    from opgrasp.batch import run_batch
+    from opgrasp.planner.objects import resolve_object
+    from opgrasp.results import simulate_file
+    name, ref = SUBSET[1]
+    run_batch([(name, ref)], tmp_path, top=3, validate=None)
+    data = json.loads((tmp_path / f"{name}.grasps.json").read_text())
+    assert data["object"]["collision"].endswith(f"{name}.hulls.json")
+    obj = resolve_object(data["object"])
+    assert obj.parts == _obj(ref).parts and len(obj.parts) > 0
+    again = simulate_file(tmp_path / f"{name}.grasps.json", protocol="table", top=3)
+    batch = json.loads((tmp_path / f"{name}.results.json").read_text())
+    assert [t["outcome"] for t in again["trials"]] == [t["outcome"] for t in batch["trials"]]
+    assert [t["slip_m"] for t in again["trials"]] == [t["slip_m"] for t in batch["trials"]]
