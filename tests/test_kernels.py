@@ -131,6 +131,15 @@ def test_clearance_kernel_gives_the_numpy_definition_reasons(sweep):
     want = _reference_clearance(poses, obstacles, GRIPPER, 0.005, widths)
     np.testing.assert_array_equal(got, want)
     assert {0, 3, 4} <= set(got.tolist())        # every outcome occurs: the comparison means something
+    # The kernel scans blocks of 64 from the block that stopped the pose before: the answer must
+    # not depend on the obstacles' order or on the poses' (neighbouring poses, as the search
+    # makes them, share their hits), nor fail without obstacles.
+    shuffled = rng.permutation(len(obstacles))
+    np.testing.assert_array_equal(hand_clearance(poses, obstacles[shuffled], GRIPPER, 0.005, widths), want)
+    by_x = np.argsort(poses[:, 0, 3])
+    np.testing.assert_array_equal(hand_clearance(poses[by_x], obstacles, GRIPPER, 0.005,
+                                                 None if widths is None else widths[by_x]), want[by_x])
+    assert not hand_clearance(poses, obstacles[:0], GRIPPER, 0.005, widths).any()
 
 
 def test_pca_kernel_matches_eigh_and_handles_degenerate_neighbourhoods():
