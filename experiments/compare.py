@@ -37,7 +37,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
                 validate_trials: int = 8, validate_max: int | None = None, validate_nominal: str = "gate",
                 eval_perturbations: int | None = None, eval_seed: int | None = None,
                 eval_noise: str = "full", preset: str = "everyday", baseline=None,
-                validate_reject: float | None = None) -> dict:
+                validate_reject: float | None = None, grip_force: float | None = None) -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
@@ -45,8 +45,9 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     support : both planners know the table at z = 0 (False: neither does).
     preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has
         none but its pre-grasp opening rule (everyday: width + 20 mm where it clears; paper: open).
-    validate_max, validate_nominal, validate_reject, eval_perturbations, eval_seed, eval_noise : as `run_batch`, for
-        both planners.
+    validate_max, validate_nominal, validate_reject, eval_perturbations, eval_seed, eval_noise, grip_force : as
+        `run_batch`, for both planners (the pads' friction is not offered: the baseline's grasp files do not
+        record it, `run_batch`).
     baseline : an earlier compare's antipodal `summary.json` to join instead of rerunning the
         baseline (it does not depend on the paper planner); refused unless it was run with these
         settings, on these objects and with the MuJoCo version installed now (`check_baseline`).
@@ -58,7 +59,7 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     kw = dict(protocol="table", top=None if sample is None else top, sample=sample, seed=seed, support=support,
               gripper=gripper, validate=validate, validate_trials=validate_trials, validate_max=validate_max,
               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations, eval_seed=eval_seed,
-              eval_noise=eval_noise, preset=preset, validate_reject=validate_reject)
+              eval_noise=eval_noise, preset=preset, validate_reject=validate_reject, grip_force=grip_force)
     reused = None if baseline is None else check_baseline(baseline, refs, kw)
     summaries = {p: run_batch(refs, out_dir / p, planner=p, workers=workers, use_ray=use_ray, progress=progress, **kw)
                  for p in PLANNERS if not (p == "antipodal" and reused is not None)}
@@ -175,10 +176,11 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
     s, o, g = result["settings"], result["overall"], result["goals"]
     sampled = ("every accepted grasp" if s["top"] is None else
                f"the best {s['top']} plus a seeded uniform sample of {s['sample']} of the other accepted grasps")
+    pads = "" if s.get("grip_force") is None else f"; both grip with {s['grip_force']:g} N per pad"
     lines = ["# Paper planner vs antipodal baseline", "",
              f"Same {s.get('gripper', 'plate')} gripper, same MuJoCo `{s['protocol']}` protocol, same {o['paper']['objects']} objects, "
              f"seed {s['seed']}; {'both planners know' if s['support'] else 'neither planner knows'} the table "
-             f"(z = 0). Simulated per object and planner: {sampled}.",
+             f"(z = 0){pads}. Simulated per object and planner: {sampled}.",
              "The baseline samples 500 anchor points, pairs inside a friction cone (mu 0.5), 8 approaches per pair, "
              "GPD-style open-hand clearance (`planner/antipodal.py`); the paper planner is `planner/pipeline.py`. "
              + _opening_line(result.get("planner_configs", {})), "",

@@ -465,7 +465,8 @@ def _simulate(grasps_path, args, output):
     try:
         return simulate_file(grasps_path, protocol=args.protocol, top=args.top, workers=args.workers,
                              out_path=output, progress=lambda done=1: bar.update(done), obj=obj,
-                             physics=pad_physics(getattr(args, "friction", None))[0])
+                             physics=pad_physics(getattr(args, "friction", None))[0],
+                             grip_force=getattr(args, "grip_force", None))
     finally:
         bar.close()
 
@@ -682,7 +683,8 @@ def cmd_compare(args) -> int:
                              validate_max=args.validate_max, validate_nominal=args.validate_nominal,
                              validate_reject=args.validate_reject,
                              eval_perturbations=args.eval_perturbations, eval_seed=args.eval_seed,
-                             eval_noise=args.eval_noise, preset=args.preset, baseline=args.baseline)
+                             eval_noise=args.eval_noise, preset=args.preset, baseline=args.baseline,
+                             grip_force=args.grip_force)
     finally:
         bar.close()
     print(compare_markdown(result, figure=None).split("## Per object")[0].rstrip())
@@ -735,6 +737,8 @@ def _flags_simulate(p):
     _add_sim(p)
     p.add_argument("--friction", type=_friction, metavar="MU",
                    help="sliding friction of pads and object (default: the file's planner friction, else 1.0)")
+    p.add_argument("--grip-force", type=_grip_force, metavar="N",
+                   help="grip force per pad, N (default: the file's gripper's max_grip_force)")
     p.add_argument("-o", "--output", required=True, metavar="FILE.results.json")
 
 
@@ -849,6 +853,9 @@ def _flags_compare(p):
     p.add_argument("--baseline", metavar="SUMMARY", help="join this earlier antipodal summary.json instead of rerunning "
                    "the baseline (refused unless its settings, objects and MuJoCo version are this run's)")
     _add_gripper(p)
+    p.add_argument("--grip-force", type=_grip_force, metavar="N",
+                   help="grip force per pad for both planners and every trial, N (default: the gripper's "
+                        "max_grip_force, 20 N for plate)")
     validation_flags(p, default=20)   # both planners, as batch
     _eval_flags(p)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 from opgrasp.errors import OpgraspError, OpgraspWarning
 from opgrasp.paths import check_outputs
 from opgrasp.planner.grasps import read_grasp_file, write_json_atomic
-from opgrasp.planner.gripper import gripper_from_dict
+from opgrasp.planner.gripper import gripper_from_dict, with_grip_force
 from opgrasp.planner.objects import resolve_object
 
 from opgrasp.sim.batch import simulate
@@ -54,13 +54,16 @@ def default_protocol(grasp_file: dict) -> str:
 
 
 def simulate_file(grasps_path, *, protocol: str | None = None, top: int | None = None, workers: int = 1,
-                  out_path=None, physics: PhysicsConfig | None = None, progress=None, obj=None) -> dict:
+                  out_path=None, physics: PhysicsConfig | None = None, progress=None, obj=None,
+                  grip_force: float | None = None) -> dict:
     """Simulate a grasp file's grasps and write the results file atomically (if `out_path`).
 
     protocol : None follows the file (`default_protocol`); `table` for grasps planned without a
         support warns (OpgraspWarning): such grasps may approach through the table.
     obj : the object to execute on (default: the file's `object.source`, by `resolve_object`).
     physics : None: the default physics at the friction the file was planned for (`file_physics`).
+    grip_force : N per pad in place of the file's gripper's `max_grip_force` (the results file
+        records the gripper it ran); None: the file's.
     Same inputs give an identical file except the wall-clock `timing` block.
     """
     if out_path is not None:
@@ -76,7 +79,7 @@ def simulate_file(grasps_path, *, protocol: str | None = None, top: int | None =
     obj = resolve_object(data["object"] if obj is None else obj, base=Path(grasps_path).parent)
     if out_path is not None and Path(obj.source).is_file():     # the object's mesh is an input too
         check_outputs([obj.source], [out_path])
-    gripper = gripper_from_dict(data["gripper"])
+    gripper = with_grip_force(gripper_from_dict(data["gripper"]), grip_force)
     physics = resolve(physics or file_physics(data), gripper)
     if out_path is not None and not Path(out_path).parent.exists():
         raise OpgraspError(f"output folder {Path(out_path).parent} does not exist; create it or choose another -o")

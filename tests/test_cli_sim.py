@@ -95,6 +95,13 @@ def test_pads_friction_and_grip_force_reach_the_planner_the_validation_and_the_t
     assert json.loads(again.read_text())["physics"]["friction"][0] == 0.3
     assert main(["simulate", str(tmp_path / "weak.grasps.json"), "--top", "1", "--friction", "1", "-o", str(again)]) == 0
     assert json.loads(again.read_text())["physics"]["friction"][0] == 1.0
+    # grasps planned at the defaults, executed at the weak pads: every one drops, and the results
+    # file records the gripper it ran
+    assert main(["simulate", str(tmp_path / "default.grasps.json"), "--top", "3", "--friction", "0.3", "--grip-force", "2",
+                 "-o", str(again)]) == 0
+    weak = json.loads(again.read_text())
+    assert weak["gripper"]["max_grip_force"] == 2.0 and weak["physics"]["grip_force"] == 2.0
+    assert weak["outcomes"].get("lifted", 0) == 0 and sum(weak["outcomes"].values()) == 3
 
 
 def test_bad_pad_values_are_one_line_and_write_nothing(tmp_path, capsys):

@@ -71,3 +71,22 @@ def test_compare_reuses_a_stored_baseline_only_when_it_is_what_would_be_rerun(tm
                  "--baseline", str(path)]) == 0
     assert json.loads((out / "compare.json").read_text())["objects"][0]["antipodal"]["candidates"] == 1
     assert (out / "paper" / "hex_bar.results.json").exists() and not (out / "antipodal" / "hex_bar.results.json").exists()
+
+
+def test_compare_runs_both_planners_at_the_given_grip_force(tmp_path, capsys):
+    """The hex bar weighs 0.93 N; at 0.3 N per pad two pads bear at most 2 mu F = 0.6 N (mu 1), so
+    no grasp of either planner can lift it: the paper planner's hold test offers none, and the
+    baseline's best drops."""
+    out = tmp_path / "cmp"
+    assert main(["compare", "everyday:hex_bar", "-o", str(out), "--top", "1", "--sample", "0", "--validate", "1",
+                 "--validate-trials", "2", "--grip-force", "0.3"]) == 0
+    for planner in ("paper", "antipodal"):
+        summary = json.loads((out / planner / "summary.json").read_text())
+        assert summary["settings"]["grip_force"] == 0.3
+        row = summary["objects"][0]
+        assert not row["top1"], (planner, row)
+        files = list((out / planner).rglob("*.grasps.json"))
+        assert files or planner == "paper"
+        assert all(json.loads(f.read_text())["gripper"]["max_grip_force"] == 0.3 for f in files)
+    assert json.loads((out / "antipodal" / "summary.json").read_text())["objects"][0]["candidates"] > 0
+    assert "both grip with 0.3 N per pad" in (out / "compare.md").read_text()
