@@ -37,7 +37,8 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
                 validate_trials: int = 8, validate_max: int | None = None, validate_nominal: str = "gate",
                 eval_perturbations: int | None = None, eval_seed: int | None = None,
                 eval_noise: str = "full", preset: str = "everyday", baseline=None,
-                validate_reject: float | None = None, grip_force: float | None = None) -> dict:
+                validate_reject: float | None = None, friction: float | None = None,
+                grip_force: float | None = None) -> dict:
     """Run both planners on the same objects and write compare.json, compare.md and compare.png.
 
     Simulated per object and planner: every grasp when `sample` is None (quick: the best `top`
@@ -45,9 +46,9 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     support : both planners know the table at z = 0 (False: neither does).
     preset : the paper planner's settings (everyday or paper, as `batch --preset`); the baseline has
         none but its pre-grasp opening rule (everyday: width + 20 mm where it clears; paper: open).
-    validate_max, validate_nominal, validate_reject, eval_perturbations, eval_seed, eval_noise, grip_force : as
-        `run_batch`, for both planners (the pads' friction is not offered: the baseline's grasp files do not
-        record it, `run_batch`).
+    validate_max, validate_nominal, validate_reject, eval_perturbations, eval_seed, eval_noise, friction,
+        grip_force : as `run_batch`, for both planners (the baseline plans with its own friction cone
+        whatever the pads' friction; its trials run at it).
     baseline : an earlier compare's antipodal `summary.json` to join instead of rerunning the
         baseline (it does not depend on the paper planner); refused unless it was run with these
         settings, on these objects and with the MuJoCo version installed now (`check_baseline`).
@@ -59,7 +60,8 @@ def run_compare(objects="everyday", out_dir="compare", *, top: int = 10, sample:
     kw = dict(protocol="table", top=None if sample is None else top, sample=sample, seed=seed, support=support,
               gripper=gripper, validate=validate, validate_trials=validate_trials, validate_max=validate_max,
               validate_nominal=validate_nominal, eval_perturbations=eval_perturbations, eval_seed=eval_seed,
-              eval_noise=eval_noise, preset=preset, validate_reject=validate_reject, grip_force=grip_force)
+              eval_noise=eval_noise, preset=preset, validate_reject=validate_reject, friction=friction,
+              grip_force=grip_force)
     reused = None if baseline is None else check_baseline(baseline, refs, kw)
     summaries = {p: run_batch(refs, out_dir / p, planner=p, workers=workers, use_ray=use_ray, progress=progress, **kw)
                  for p in PLANNERS if not (p == "antipodal" and reused is not None)}
@@ -176,7 +178,9 @@ def compare_markdown(result: dict, figure: str | None = "compare.png") -> str:
     s, o, g = result["settings"], result["overall"], result["goals"]
     sampled = ("every accepted grasp" if s["top"] is None else
                f"the best {s['top']} plus a seeded uniform sample of {s['sample']} of the other accepted grasps")
-    pads = "" if s.get("grip_force") is None else f"; both grip with {s['grip_force']:g} N per pad"
+    told = [text for key, text in (("friction", "pads' friction {:g}"), ("grip_force", "{:g} N per pad"))
+            if s.get(key) is not None for text in [text.format(s[key])]]
+    pads = "; both planners' trials at " + " and ".join(told) if told else ""
     lines = ["# Paper planner vs antipodal baseline", "",
              f"Same {s.get('gripper', 'plate')} gripper, same MuJoCo `{s['protocol']}` protocol, same {o['paper']['objects']} objects, "
              f"seed {s['seed']}; {'both planners know' if s['support'] else 'neither planner knows'} the table "

@@ -136,8 +136,10 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     sampling.points_count None: each object's paper count (builtins), else SamplingConfig's 8,400;
         the count actually used is in each object's grasp file and row (`points`).
     physics : the simulator's PhysicsConfig, so a physics change never reuses old trials.
-    friction : the pads' sliding friction MU: the paper planner's `friction`, the physics' and the
-        validation's perturbed range [MU/2, MU] (stored as `friction`); None: the defaults.
+    friction : the pads' sliding friction MU: the paper planner's `friction` (the antipodal baseline
+        plans with its own friction cone), the physics' and the validation's perturbed range
+        [MU/2, MU] (stored as `friction`; every grasp file records it as `planner.friction`, which
+        `simulate` reads back); None: the defaults.
     grip_force : N per pad in place of the gripper's max_grip_force, for planner and simulator
         alike (stored as `grip_force`); None: the gripper's.
     """
@@ -166,15 +168,13 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if friction is not None:
         if not (np.isfinite(friction) and 0 < friction <= 3):
             raise OpgraspError(f"--friction must be a sliding friction coefficient in (0, 3], got {friction}")
-        if planner != "paper":
-            raise OpgraspError("--friction applies to the paper planner (the antipodal baseline keeps its own "
-                               "friction cone); run the baseline at other physics with physics_set")
         if "friction" in planner_set:
             raise OpgraspError("give the pads' friction once: --friction or planner_set's friction, not both")
         # the sliding coefficient replaced, the physics_set's torsional and rolling ones kept
         physics_set = {**(physics_set or {}), "friction": with_sliding(batch_physics(physics_set) or PhysicsConfig(),
                                                                        friction).friction}
-        planner_set["friction"] = float(friction)
+        if planner == "paper":   # its hold test; the antipodal baseline plans with its own friction cone
+            planner_set["friction"] = float(friction)
         pads["friction_range"] = friction_range_for(friction)
     gripper_model = with_grip_force(load_gripper(gripper), grip_force)
     config = planner_config(planner, seed=int(seed), support=support, preset=preset, overrides=planner_set or None)
@@ -319,6 +319,8 @@ def compute_object(name: str, obj, settings: dict) -> dict:
         stats = {"points": sampling.points_count, "candidates": 0}
     planner_info = {"name": settings["planner"], "seed": seed, **config_to_dict(config),
                     "sampling": config_to_dict(sampling)}
+    if settings.get("friction") is not None:   # the pads' friction, which `simulate` reads back (results.file_physics)
+        planner_info["friction"] = float(settings["friction"])
     support_plane = (getattr(config, "support_plane", None)
                      or ((0.0, 0.0, 1.0, config.table_z) if getattr(config, "table_z", None) is not None else None))
     grasp_file = grasp_file_dict(grasps, obj.to_dict(), gripper.to_dict(), planner_info, stats, support_plane)

@@ -684,7 +684,7 @@ def cmd_compare(args) -> int:
                              validate_reject=args.validate_reject,
                              eval_perturbations=args.eval_perturbations, eval_seed=args.eval_seed,
                              eval_noise=args.eval_noise, preset=args.preset, baseline=args.baseline,
-                             grip_force=args.grip_force)
+                             friction=args.friction, grip_force=args.grip_force)
     finally:
         bar.close()
     print(compare_markdown(result, figure=None).split("## Per object")[0].rstrip())
@@ -853,6 +853,9 @@ def _flags_compare(p):
     p.add_argument("--baseline", metavar="SUMMARY", help="join this earlier antipodal summary.json instead of rerunning "
                    "the baseline (refused unless its settings, objects and MuJoCo version are this run's)")
     _add_gripper(p)
+    p.add_argument("--friction", type=_friction, metavar="MU",
+                   help="sliding friction of the pads for every trial of both planners (default 1.0) and the "
+                        "paper planner's hold test; validation draws [MU/2, MU]")
     p.add_argument("--grip-force", type=_grip_force, metavar="N",
                    help="grip force per pad for both planners and every trial, N (default: the gripper's "
                         "max_grip_force, 20 N for plate)")

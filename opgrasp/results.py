@@ -39,8 +39,9 @@ def results_dict(grasps_file: str, protocol: str, top, obj, gripper, physics: Ph
 
 
 def file_physics(grasp_file: dict) -> PhysicsConfig | None:
-    """The default physics at the sliding friction the file's grasps were planned for (its paper
-    planner's `friction`, `opgrasp plan --friction`), or None where that is the default's."""
+    """The default physics at the sliding friction the file's grasps were planned for (its
+    planner's `friction`: `opgrasp plan --friction`, or a batch's `--friction` for either planner),
+    or None where that is the default's."""
     mu = (grasp_file.get("planner") or {}).get("friction")
     base = PhysicsConfig()
     if mu is None or float(mu) == base.friction[0]:

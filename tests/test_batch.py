@@ -348,8 +348,14 @@ def test_pads_friction_and_grip_force_run_the_whole_batch_and_are_recorded(tmp_p
     assert results["physics"]["grip_force"] == 2.0 and results["outcomes"]["lifted"] == 0
     with pytest.raises(OpgraspError, match="grip-force"):
         run_batch(["builtin:box"], tmp_path / "bad", grip_force=-1.0)
-    with pytest.raises(OpgraspError, match="paper planner"):
-        run_batch(["builtin:box"], tmp_path / "bad", planner="antipodal", friction=0.5)
+    # the baseline at the same pads: its trials run at them, and its grasp files record the friction
+    base = run_batch(["builtin:box"], tmp_path / "base", planner="antipodal", top=2, friction=0.3, grip_force=2.0)
+    assert base["settings"]["physics"]["friction"][0] == 0.3 and "planner_set" not in base["settings"]
+    data, _ = read_grasp_file(tmp_path / "base" / "box.grasps.json")
+    assert data["planner"]["friction"] == 0.3 and data["planner"]["friction_coef"] != 0.3
+    results = json.loads((tmp_path / "base" / "box.results.json").read_text())
+    assert results["physics"]["friction"][0] == 0.3 and results["outcomes"]["lifted"] == 0
+    assert simulate_file(tmp_path / "base" / "box.grasps.json", top=1)["physics"]["friction"][0] == 0.3
     # the settings keep everything else: the mesh scale, the physics_set's torsional coefficient, and
     # the held-out draws take the pads' friction range without validation too
     from opgrasp.batch import batch_settings

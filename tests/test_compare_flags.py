@@ -73,20 +73,28 @@ def test_compare_reuses_a_stored_baseline_only_when_it_is_what_would_be_rerun(tm
     assert (out / "paper" / "hex_bar.results.json").exists() and not (out / "antipodal" / "hex_bar.results.json").exists()
 
 
-def test_compare_runs_both_planners_at_the_given_grip_force(tmp_path, capsys):
-    """The hex bar weighs 0.93 N; at 0.3 N per pad two pads bear at most 2 mu F = 0.6 N (mu 1), so
-    no grasp of either planner can lift it: the paper planner's hold test offers none, and the
-    baseline's best drops."""
+def test_compare_runs_both_planners_at_the_given_pads(tmp_path, capsys):
+    """The hex bar weighs 0.93 N; at friction 0.6 and 0.6 N per pad two pads bear at most
+    2 mu F = 0.72 N, so no grasp of either planner can lift it: the paper planner's hold test offers
+    none, and the baseline's best drops. Its grasp files record the pads, so simulating one again
+    runs at them."""
     out = tmp_path / "cmp"
     assert main(["compare", "everyday:hex_bar", "-o", str(out), "--top", "1", "--sample", "0", "--validate", "1",
-                 "--validate-trials", "2", "--grip-force", "0.3"]) == 0
+                 "--validate-trials", "2", "--friction", "0.6", "--grip-force", "0.6"]) == 0
     for planner in ("paper", "antipodal"):
         summary = json.loads((out / planner / "summary.json").read_text())
-        assert summary["settings"]["grip_force"] == 0.3
+        assert summary["settings"]["grip_force"] == 0.6 and summary["settings"]["friction"] == 0.6
+        assert summary["settings"]["physics"]["friction"][0] == 0.6
         row = summary["objects"][0]
         assert not row["top1"], (planner, row)
         files = list((out / planner).rglob("*.grasps.json"))
         assert files or planner == "paper"
-        assert all(json.loads(f.read_text())["gripper"]["max_grip_force"] == 0.3 for f in files)
-    assert json.loads((out / "antipodal" / "summary.json").read_text())["objects"][0]["candidates"] > 0
-    assert "both grip with 0.3 N per pad" in (out / "compare.md").read_text()
+        for f in files:
+            data = json.loads(f.read_text())
+            assert data["gripper"]["max_grip_force"] == 0.6 and data["planner"]["friction"] == 0.6
+    base = json.loads((out / "antipodal" / "summary.json").read_text())
+    assert base["objects"][0]["candidates"] > 0 and base["settings"]["planner_config"]["friction_coef"] == 0.5
+    assert "both planners' trials at pads' friction 0.6 and 0.6 N per pad" in (out / "compare.md").read_text()
+    again = tmp_path / "again.results.json"
+    assert main(["simulate", str(next((out / "antipodal").rglob("*.grasps.json"))), "--top", "1", "-o", str(again)]) == 0
+    assert json.loads(again.read_text())["physics"]["friction"][0] == 0.6
