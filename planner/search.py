@@ -154,11 +154,13 @@ def _clearance_kernel(poses, columns, half_width, sweep, slab_x, slab_y, palm_z,
                 ly = abs(ay0 * ox[q] + ay1 * oy[q] + ay2 * oz[q] - off_y)
                 lx = abs(ax0 * ox[q] + ax1 * oy[q] + ax2 * oz[q] - off_x)
                 lz = az0 * ox[q] + az1 * oy[q] + az2 * oz[q] - off_z
-                inside = (ly <= slab_y) & (lx <= slab_x)
+                # comparisons as the scalar tests had them (a NaN fails `>` and `>=` alike)
+                inside = (not ly > slab_y) & (not lx > slab_x)
                 palm += inside & (lz <= palm_z)
                 # a plate: in its open slab behind the tip, or in the closing sweep off its face
-                plate += inside & (((lx >= ho) & (lz <= tip_z) & (lx <= po))
-                                   | ((lx < ho) & sweep & (lx > inner) & (abs(lz) <= sweep_z)))
+                slab = lx >= ho
+                plate += inside & ((slab & (lz <= tip_z) & (lx <= po))
+                                   | ((not slab) & sweep & (lx > inner) & (abs(lz) <= sweep_z)))
             if palm:
                 first = b
                 break

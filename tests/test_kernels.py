@@ -102,14 +102,16 @@ def test_offer_kernel_counts_the_silhouette_the_numpy_definition_counts(gripper)
     assert (capped[~below] > limit[~below]).all() and (capped[~below] <= want[~below]).all() and (~below).any()
 
 
-def _reference_clearance(poses, obstacles, gripper, margin, widths=None):
-    """The numpy definition of `hand_clearance` (the code it replaced)."""
+def _reference_clearance(poses, obstacles, gripper, margin, widths=None, openings=None):
+    """The numpy definition of `hand_clearance` (the code it replaced); openings (k,) m: the
+    plates' slabs start there (the palm keeps its full width)."""
     local = np.einsum("kji,kuj->kui", poses[:, :3, :3], obstacles[None] - poses[:, None, :3, 3])
     lx, ly, lz = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
-    half_open = gripper.max_opening / 2
-    slab = (lx <= half_open + gripper.finger_thickness + margin) & (ly <= gripper.finger_width / 2 + margin)
+    half_open = gripper.max_opening / 2 if openings is None else openings[:, None] / 2
+    slab = (lx <= gripper.max_opening / 2 + gripper.finger_thickness + margin) & (ly <= gripper.finger_width / 2 + margin)
     palm = (slab & (lz <= -(gripper.finger_length / 2 + gripper.palm_clearance) + margin)).any(axis=1)
-    plate = (slab & (lx >= half_open) & (lz <= gripper.finger_length / 2 + margin)).any(axis=1)
+    plate = (slab & (lx >= half_open) & (lx <= half_open + gripper.finger_thickness + margin)
+             & (lz <= gripper.finger_length / 2 + margin)).any(axis=1)
     if widths is not None:
         plate |= (slab & (lx > widths[:, None] / 2 + 2 * margin) & (lx < half_open)
                   & (np.abs(lz) <= gripper.finger_length / 2)).any(axis=1)
@@ -140,6 +142,10 @@ def test_clearance_kernel_gives_the_numpy_definition_reasons(sweep):
     np.testing.assert_array_equal(hand_clearance(poses[by_x], obstacles, GRIPPER, 0.005,
                                                  None if widths is None else widths[by_x]), want[by_x])
     assert not hand_clearance(poses, obstacles[:0], GRIPPER, 0.005, widths).any()
+    openings = rng.uniform(0.02, GRIPPER.max_opening, k)        # per-pose slabs (pre-grasp openings)
+    for u in (1, 63, 64, 65, 129):                               # partial, whole and one-over blocks
+        np.testing.assert_array_equal(hand_clearance(poses, obstacles[:u], GRIPPER, 0.005, widths, openings),
+                                      _reference_clearance(poses, obstacles[:u], GRIPPER, 0.005, widths, openings))
 
 
 def test_pca_kernel_matches_eigh_and_handles_degenerate_neighbourhoods():
