@@ -185,6 +185,16 @@ def _lmeds_kernel(sample, idx):   # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True)
+def _group_medians(values, lo, hi):   # pragma: no cover (compiled)
+    """np.median of values[lo[g]:hi[g]] for every group g, in one call (issue 12: a numpy call per
+    bin was 0.4 ms of the box's Hough); the middle value, or the mean of the middle two."""
+    out = np.empty(lo.shape[0])
+    for g in range(lo.shape[0]):
+        out[g] = np.median(values[lo[g]:hi[g]])
+    return out
+
+
+@njit(cache=True, nogil=True)
 def _inverse3(c):   # pragma: no cover (compiled)
     """det and the upper triangle of the inverse of a symmetric 3 x 3 matrix (adjugate / det)."""
     a00 = c[1, 1] * c[2, 2] - c[1, 2] * c[1, 2]
@@ -458,7 +468,7 @@ def classify_shapes(points: np.ndarray, normals: np.ndarray, config: PlannerConf
     # normals and rho within half a bin), curved bins with curved neighbours (a curve or surface
     # crossing bins); never a face with a curved surface.
     mean_n = normal_sums / np.linalg.norm(normal_sums, axis=1, keepdims=True)
-    mid_rho = np.array([np.median(r) for r in bin_rho])
+    mid_rho = _group_medians(rho[order], starts[strong], starts[strong + 1])   # np.median of each bin_rho
     uf = _UnionFind(len(strong))
     adjacency = []
     for s, b in enumerate(strong):

@@ -163,8 +163,11 @@ def object_from_parts(name: str, parts, *, density: float = DEFAULT_DENSITY,
 
 @lru_cache(maxsize=64)
 def _parts_mesh(parts_json: str) -> trimesh.Trimesh:
-    """The merged mesh of parts given as JSON; never handed out itself, only copies of it."""
-    return _merged_mesh(json.loads(parts_json))
+    """The merged mesh of parts given as JSON; never handed out itself, only copies of it. Its mass
+    properties are computed here, once, so every copy carries them (0.25 ms of every `plan("box")`)."""
+    mesh = _merged_mesh(json.loads(parts_json))
+    mesh.mass_properties
+    return mesh
 
 
 def _merged_mesh(parts: list) -> trimesh.Trimesh:
