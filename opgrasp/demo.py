@@ -95,12 +95,17 @@ def run_demo(out_dir: Path, *, top: int = 20, workers: int = 1, seed: int = 0, p
                       f"![{kind} trial]({name})", ""]
     if render and not clips:
         lines += ["(No OpenGL context: the trials were not rendered.)", ""]
-    lines += [f"Files: `{grasps_path.name}` (grasp file), `{results_path.name}` (results file).", ""]
+    lines += [f"Files: `{grasps_path.name}` (grasp file), `{results_path.name}` (results file).", "",
+              "Next, your own object (a mesh in metres; `--scale 0.001` for millimetres): "
+              "`opgrasp run --mesh PATH.stl -o PATH.grasps.json` plans, validates in MuJoCo and executes "
+              "the grasps; `--mass KG`, `--friction MU` and `--grip-force N` tell it the object and the pads.", ""]
     (out_dir / "report.md").write_text("\n".join(lines))
     print(f"lift success of the top {k}: {results['success_rate'] * 100:.0f} % "
           f"({', '.join(f'{o} {c}' for o, c in sorted(counts.items()))})")
-    shown = "".join(f", {name}" for name, _, _ in clips.values())
+    shown = "".join(f", {out_dir / name}" for name, _, _ in clips.values())
     print(f"wrote {out_dir / 'report.md'}, {picture}{shown}")
+    print("next: your own object with 'opgrasp run --mesh PATH.stl -o PATH.grasps.json' (metres; --scale 0.001 "
+          "for millimetres)")
     return results
 
 

@@ -39,6 +39,7 @@ def test_demo_writes_report_and_picture(tmp_path, capsys):
     assert main(["demo", "-o", str(out), "--top", "3"]) == 0
     report = (out / "report.md").read_text()
     assert "Lift success of the top 3" in report and (out / "box.png").stat().st_size > 10_000
+    assert "opgrasp run --mesh PATH.stl" in report and "next: your own object" in capsys.readouterr().out
 
 
 def test_paper_quick_report_has_every_section(tmp_path, capsys):
