@@ -417,8 +417,14 @@ def _validate_job(job, args, protocol: str | None = None) -> dict:
     dropped = 0 if val.rejected is None else int(val.rejected.sum())
     print(f"validated {len(val.trials)} candidates x {config.trials} perturbed trials ({protocol}): "
           f"{int(val.outcomes[:, 0].sum())}/{int(val.trials.sum())} lifted; {dropped} dropped (perturbed trials "
-          f"below {config.reject_below}); robust success of the new top 5: "
+          f"below {config.reject_below}); robust success of the new top {len(head)}: "
           + ", ".join(f"{r:.2f}" for r in val.robust_success[head]))
+    if head and config.reject_below is not None and val.robust_success[head[0]] < config.reject_below:
+        # validation never empties an object: say so when even its best grasp mostly fails
+        warnings.warn(f"the best validated grasp lifts in {100 * val.robust_success[head[0]]:.0f} % of its "
+                      f"{config.trials} trials (the reject bar is {100 * config.reject_below:.0f} % of the perturbed "
+                      "ones): the object may be too heavy or slippery for these pads; check --mass, --grip-force "
+                      "and --friction", OpgraspWarning)
     return annotate_grasp_file(data, val)
 
 

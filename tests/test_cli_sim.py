@@ -84,6 +84,8 @@ def test_pads_friction_and_grip_force_reach_the_planner_the_validation_and_the_t
         assert main(["run", "--object", "box", "--mass", "0.3", "--top", "3", "--validate", "3",
                      "--validate-trials", "2", "-o", str(out), *flags]) == 0
         runs[name] = (json.loads(out.read_text()), json.loads((tmp_path / f"{name}.results.json").read_text()))
+        # a validation whose best grasp mostly fails says so (the weak pads), a good one does not
+        assert ("the best validated grasp lifts in 0 %" in capsys.readouterr().err) == (name == "weak")
     grasps, results = runs["weak"]
     assert grasps["gripper"]["max_grip_force"] == 2.0 and grasps["planner"]["friction"] == 0.3
     assert grasps["validation"]["config"]["friction_range"] == [0.15, 0.3]
