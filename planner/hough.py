@@ -111,32 +111,61 @@ def robust_fit(coords: np.ndarray, rng: np.random.Generator, trials: int,
     is taken over the rest. `members` (n,) bool marks points within the 99.9 % bound of the final
     fit: the points that belong to the fitted cluster (None with `members=False`: sigmas only).
 
-    Speed (issue 12): the candidates and the passes over all points are compiled kernels
-    (`_lmeds_kernel`, `_inlier_moments`, `_within`); the random draws are `_robust_fit_numpy`'s,
-    in the same order, and the results agree with it to rounding (tested).
+    Speed (issue 12): everything after the random draws is one compiled call (`_fit_kernel`: the
+    LMedS candidates, the inlier moments, the members); the draws are `_robust_fit_numpy`'s, in
+    the same order, and the results agree with it to rounding (tested).
     """
     n = len(coords)
     if n < 8:
         cov = np.cov(coords.T) if n > 1 else np.zeros((3, 3))
         return np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0, None)), np.ones(n, bool) if members else None
     coords = np.ascontiguousarray(coords, dtype=float)
-    sample = coords if n <= 600 else coords[rng.choice(n, 600, replace=False)]
-    idx = rng.integers(len(sample), size=(trials, 4))
+    pick = _ALL if n <= 600 else rng.choice(n, 600, replace=False)
+    idx = rng.integers(min(n, 600), size=(trials, 4))
+    cov, inside = _fit_kernel(coords, pick, idx, members)
+    sigmas = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))
+    return sigmas, (inside if members else None)
+
+
+_ALL = np.zeros(0, np.int64)     # `_fit_kernel`'s pick for "the whole cloud is the sample"
+
+
+@njit(cache=True, nogil=True)
+def _fit_kernel(coords, pick, idx, members):   # pragma: no cover (compiled)
+    """`robust_fit` after its random draws, in one call (issue 12: ~10 numpy and kernel calls per
+    bin were most of the Hough's Python time), operation for operation as the numpy steps were:
+    the LMedS candidate on the sample (coords[pick], or all of coords when pick is empty), its
+    scale cov * max(med, 1e-9) / chi2_median + 1e-9 I, the inlier moments within the 97.5 %
+    bound (all points when fewer than 4 are inside), and, with `members`, the points within the
+    99.9 % bound of the final fit. Returns the final covariance and the members (or an empty mask)."""
+    sample = coords if pick.shape[0] == 0 else coords[pick]
     mean, cov, med = _lmeds_kernel(sample, idx)
-    scale = cov * max(med, 1e-9) / _CHI2_3_MEDIAN + 1e-9 * np.eye(3)
-    count, mean, cov = _inlier_moments(coords, mean, _inverse(scale), _CHI2_3_975)
+    m = max(med, 1e-9)
+    scale = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            scale[a, b] = cov[a, b] * m / _CHI2_3_MEDIAN + (1e-9 if a == b else 0.0)
+    count, mean, cov = _inlier_moments(coords, mean, _inverse_matrix(scale), _CHI2_3_975)
     if count < 4:
         count, mean, cov = _inlier_moments(coords, mean, np.zeros((3, 3)), np.inf)
-    sigmas = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))
     if not members:
-        return sigmas, None
-    return sigmas, _within(coords, mean, _inverse(cov + 1e-9 * np.eye(3)), _CHI2_3_999)
+        return cov, np.zeros(0, np.bool_)
+    grown = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            grown[a, b] = cov[a, b] + (1e-9 if a == b else 0.0)
+    return cov, _within(coords, mean, _inverse_matrix(grown), _CHI2_3_999)
 
 
-def _inverse(c: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive definite 3 x 3 (`_inverse3`: no LAPACK call per bin)."""
+@njit(cache=True, nogil=True)
+def _inverse_matrix(c):   # pragma: no cover (compiled)
+    """`_inverse` in compiled code: the symmetric inverse as a (3, 3) array."""
     _, i00, i01, i02, i11, i12, i22 = _inverse3(c)
-    return np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = i00, i01, i02
+    out[1, 0], out[1, 1], out[1, 2] = i01, i11, i12
+    out[2, 0], out[2, 1], out[2, 2] = i02, i12, i22
+    return out
 
 
 @njit(cache=True, nogil=True)
