@@ -161,11 +161,14 @@ def _sampled_face_normals(mesh: trimesh.Trimesh, faces: np.ndarray, crosses: np.
     # `mesh.face_normals` still verifies what it returns.
     if "face_normals" in getattr(mesh._cache, "cache", mesh._cache):
         return np.asarray(mesh.face_normals[faces], dtype=float)
-    unique, back = np.unique(faces, return_inverse=True)
-    normals, valid = trimesh.triangles.normals(crosses=crosses[unique])
-    padded = np.zeros((len(unique), 3))
+    if len(crosses) <= len(faces):               # fewer faces than samples: every face once, no sort
+        unique, back = None, faces
+    else:
+        unique, back = np.unique(faces, return_inverse=True)
+    normals, valid = trimesh.triangles.normals(crosses=crosses if unique is None else crosses[unique])
+    padded = np.zeros((len(crosses) if unique is None else len(unique), 3))
     padded[valid] = normals                      # a degenerate face has a zero normal, as in trimesh
-    return padded[back.reshape(-1)]
+    return padded[np.asarray(back).reshape(-1)]
 
 
 _CACHED_FACES = 4096   # faces whose area table (32 kB) stays in L1/L2: sorting the queries first only costs

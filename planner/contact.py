@@ -134,10 +134,13 @@ def pad_contact_areas(centers, x_axes, widths, e1, e2, angles, points, normals, 
     grid = tree if isinstance(tree, PointGrid) else contact_grid(points, normals, gripper, config)
     # Both pads of every centre: pad p = side * m + centre, side 0 at -x.
     sign = np.repeat([-1.0, 1.0], m)
-    pad_centers = np.tile(centers, (2, 1)) + (sign * np.tile(widths / 2, 2))[:, None] * np.tile(x_axes, (2, 1))
+    twice = (lambda a: np.concatenate([a, a]))       # np.tile(a, (2, 1)), without its overhead
+    x2 = twice(np.asarray(x_axes, dtype=float))
+    half = np.asarray(widths, dtype=float) / 2
+    pad_centers = twice(np.asarray(centers, dtype=float)) + (sign * twice(half))[:, None] * x2
     n_y = int(np.ceil(gripper.finger_width / cell - 1e-9))
     n_z = int(np.ceil(gripper.finger_length / cell - 1e-9))
-    count = _count_cells(pad_centers, np.tile(x_axes, (2, 1)), sign, np.tile(e1, (2, 1)), np.tile(e2, (2, 1)),
+    count = _count_cells(pad_centers, x2, sign, twice(np.asarray(e1, dtype=float)), twice(np.asarray(e2, dtype=float)),
                          np.cos(unique), np.sin(unique), grid.columns, grid.origin, grid.size,
                          grid.shape, grid.start, radius, config.contact_tolerance, config.facing_cos,
                          gripper.finger_width / 2, gripper.finger_length / 2, cell, n_y, n_z)

@@ -237,7 +237,8 @@ def plan(object=None, *, mesh=None, points=None, raw=None, cloud: OrientedCloud 
         raise OpgraspError("give exactly one input: --object NAME, --mesh PATH, --points PATH or --cloud PATH")
     if isinstance(gripper, str):
         gripper = load_gripper(gripper)
-    config = dataclasses.replace(config, seed=seed)
+    if config.seed != seed:            # the replace validates every field again (75 us)
+        config = dataclasses.replace(config, seed=seed)
     sampling_info = cloud_info
     com = None
     mass = None

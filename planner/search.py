@@ -306,7 +306,7 @@ def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: Poin
     for frac in config.backoff:
         if frac <= 0:
             continue
-        retry = np.flatnonzero(np.isin(reason, _RETRIED))
+        retry = np.flatnonzero(_retried(reason))
         if len(retry) == 0:
             break
         _accept_shifted(retry, np.full(len(retry), frac * gripper.finger_length), poses, widths, areas, reason,
@@ -314,6 +314,14 @@ def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: Poin
 
 
 _RETRIED = (Reason.AREA, Reason.PALM, Reason.FINGER, Reason.SUPPORT)   # what moving the hand back can change
+
+
+def _retried(reason: np.ndarray) -> np.ndarray:
+    """`np.isin(reason, _RETRIED)`, as four comparisons (np.isin's set machinery costs more here)."""
+    out = reason == _RETRIED[0]
+    for r in _RETRIED[1:]:
+        out |= reason == r
+    return out
 
 
 def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
@@ -347,7 +355,7 @@ def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals,
     the support by `support_margin` (issue 9: a phone or a wrench lying flat is held at the plates'
     tips). Only approaches toward the support, and at most `support_backoff_max` x finger_length."""
     n, d = np.asarray(config.support_plane[:3], dtype=float), float(config.support_plane[3])
-    retry = np.flatnonzero(np.isin(reason, _RETRIED))
+    retry = np.flatnonzero(_retried(reason))
     down = -(poses[retry, :3, 2] @ n)                 # how fast backing off lifts the hand
     lowest = hand_heights(poses[retry], gripper, n, None if openings is None else openings[retry]).min(axis=1) - d
     distance = (config.support_margin + 1e-4 - lowest) / np.maximum(down, 1e-9)
