@@ -72,16 +72,16 @@ def point_grid(points, normals, size: float) -> PointGrid:
     extent = high - origin
     size = max(float(size), float(np.cbrt(np.prod(extent + size) / _MAX_GRID_CELLS)))
     shape = np.floor(extent / size).astype(np.int64) + 1
-    sorted_points, sorted_normals, start = _bucket(np.ascontiguousarray(points), np.ascontiguousarray(normals),
-                                                   origin, size, shape)
-    columns = np.ascontiguousarray(np.concatenate([sorted_points, sorted_normals], axis=1).T)
+    sorted_points, sorted_normals, start, columns = _bucket(np.ascontiguousarray(points),
+                                                            np.ascontiguousarray(normals), origin, size, shape)
     return PointGrid(sorted_points, sorted_normals, origin, size, shape, start, columns)
 
 
 @njit(cache=True, nogil=True)
 def _bucket(points, normals, origin, size, shape):   # pragma: no cover (compiled)
     """Counting sort of the points by cell (x, then y, then z; input order within a cell, as a
-    stable argsort of the cell codes): sorted points, normals and the cells' starts."""
+    stable argsort of the cell codes): sorted points, normals, the cells' starts, and both sorted
+    arrays as (6, n) columns (`PointGrid.columns`), written in the same pass."""
     n = points.shape[0]
     code = np.empty(n, np.int64)
     start = np.zeros(shape[0] * shape[1] * shape[2] + 1, np.int64)
@@ -96,12 +96,16 @@ def _bucket(points, normals, origin, size, shape):   # pragma: no cover (compile
     fill = start[:-1].copy()
     out_p = np.empty_like(points)
     out_n = np.empty_like(normals)
+    columns = np.empty((6, n))
     for i in range(n):
         j = fill[code[i]]
         fill[code[i]] += 1
-        out_p[j] = points[i]
-        out_n[j] = normals[i]
-    return out_p, out_n, start
+        for d in range(3):          # element by element: a row slice per point costs more
+            out_p[j, d] = points[i, d]
+            out_n[j, d] = normals[i, d]
+            columns[d, j] = points[i, d]
+            columns[3 + d, j] = normals[i, d]
+    return out_p, out_n, start, columns
 
 
 def contact_grid(points, normals, gripper: Gripper, config: PlannerConfig) -> PointGrid:

@@ -72,7 +72,8 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     opposing = find_opposing(voxels, gripper, config)
     t3 = time.perf_counter()
     keep = thin_per_voxel(cloud.points, hough.centroid, config.voxel_size, config.contact_max_points_per_voxel)
-    pts, nrm = cloud.points[keep], cloud.normals[keep]
+    # nothing thinned (the paper's density): the cloud itself, not a copy of it (0.2 ms at 8,400 points)
+    pts, nrm = (cloud.points, cloud.normals) if len(keep) == len(cloud) else (cloud.points[keep], cloud.normals[keep])
     grid = contact_grid(pts, nrm, gripper, config)
     cands = search_candidates(voxels, opposing, pts, nrm, hough.frame, gripper, config, tree=grid)
     t4 = time.perf_counter()
