@@ -4,10 +4,11 @@ plans against revision REV's, each side in a fresh interpreter (`experiments/leg
     python -m opgrasp.experiments.plan_digests --baseline REV [-o experiments/results/plan_digests.json]
 
 Plans every builtin object and every everyday mesh with both presets (everyday default, paper),
-with and without the table under it, keeping the rejected poses (`keep_rejected=True`), seed 0.
-A plan's digest hashes every pose (rounded to 1e-9 m), both contact areas and the score of every
-pose (1e-12), and every pose's reason; the JSON lists both sides' digests, the plans that differ
-and `identical` (true when none does). A plan that raises is recorded by its message.
+with and without the table under it, seed 0, twice: keeping the rejected poses (`keep_rejected=True`:
+every pose rounded to 1e-9 m, both contact areas and the score of every pose to 1e-12, every pose's
+reason) and as `plan` returns them by default (the accepted grasps' poses, scores, areas and hold
+margins, bit for bit). The JSON lists both sides' digests, the plans that differ and `identical`
+(true when none does). A plan that raises is recorded by its message.
 """
 from __future__ import annotations
 
@@ -27,6 +28,14 @@ def _digest(grasps) -> str:
     return h.hexdigest()[:16]
 
 
+def _exact(result) -> str:
+    g = result.grasps
+    h = hashlib.sha256(g.poses.tobytes() + g.scores.tobytes() + g.contact_areas.tobytes())
+    if result.hold is not None:
+        h.update(result.hold.tobytes())
+    return h.hexdigest()[:16]
+
+
 def worker(args: dict) -> dict:
     """{plan name: [pose count, digest] or an error message} with whichever `opgrasp` is imported."""
     import opgrasp
@@ -43,6 +52,8 @@ def worker(args: dict) -> dict:
                 try:
                     job = opgrasp.plan(**source, config=config, support_below=table, keep_rejected=True, seed=0)
                     out[key] = [len(job.result.grasps), _digest(job.result.grasps)]
+                    job = opgrasp.plan(**source, config=config, support_below=table, seed=0)
+                    out[key + "/accepted"] = [len(job.result.grasps), _exact(job.result)]
                 except Exception as exc:   # noqa: BLE001  (recorded: both sides must fail alike)
                     out[key] = f"{type(exc).__name__}: {exc}"[:200]
     return {"opgrasp_file": opgrasp.__file__, "plans": out}

@@ -86,17 +86,23 @@ def plan_cloud(cloud: OrientedCloud, gripper: Gripper = Gripper(), config: Plann
     if mass is None and config.rank_torque:
         mass = estimated_mass(cloud.points, config)
     radius = _torque_radius(cands, pts, nrm, gripper, config) if mass is not None and config.hold_curvature else None
-    hold = None if mass is None else hold_margin(cands.poses, cands.areas, com, mass, gripper, config, cands.backoff,
-                                                 radius)
+    # The margins and scores of rejected poses are never read unless they are kept (`keep_rejected`):
+    # computed for the accepted ones only (a search rejects most of its ~2,600 box poses). Every
+    # step below reads them only where a pose is accepted, and acceptance only shrinks.
+    need = slice(None) if keep_rejected else np.flatnonzero(cands.accepted)
+    hold = None if mass is None else _on(len(cands.poses), need, lambda i: hold_margin(
+        cands.poses[i], cands.areas[i], com, mass, gripper, config, cands.backoff[i],
+        None if radius is None else radius[i]))
     raised = 0
     if config.support_tilt is not None and config.support_plane is not None:
         cands, hold, raised = _raise(cands, hold, pts, nrm, grid, voxels.occupied_centers, com, mass, gripper, config,
                                      weighed)
     if weighed:
         cands = hold_filter(cands, hold, config)
-    scores = score_grasps(cands.poses, cands.areas, com, gripper, config, from_pose, mass=mass,
-                          backoff=cands.backoff, hold=hold)
-    select = np.ones(len(scores), bool) if keep_rejected else cands.accepted
+    select = np.ones(len(cands.poses), bool) if keep_rejected else cands.accepted
+    scores = _on(len(cands.poses), slice(None) if keep_rejected else np.flatnonzero(select), lambda i: score_grasps(
+        cands.poses[i], cands.areas[i], com, gripper, config, from_pose, mass=mass, backoff=cands.backoff[i],
+        hold=None if hold is None else hold[i]))
     # Best first: accepted before rejected, then (`rank_fallback_last`, issue 9) the strict tests'
     # grasps before those only the coverage additions accept, then by score; stable so ties keep
     # search order.
@@ -156,6 +162,16 @@ def _raise(cands: Candidates, hold, points, normals, grid, obstacles, com, mass,
         hold[moved[keep]] = new[keep]
         moved = moved[keep]
     return up, hold, len(moved)
+
+
+def _on(n: int, index, compute) -> np.ndarray:
+    """(n,) values of a per-pose computation `compute(index)` at `index` (a slice: all), NaN
+    elsewhere: each pose's value depends on that pose alone, so a part gives the same values."""
+    if isinstance(index, slice):
+        return compute(index)
+    out = np.full(n, np.nan)
+    out[index] = compute(index)
+    return out
 
 
 def _torque_radius(cands: Candidates, points, normals, gripper: Gripper, config: PlannerConfig) -> np.ndarray:
