@@ -81,12 +81,18 @@ def _perpendicular_frame(normals: np.ndarray) -> np.ndarray:
     """Rows (x, y, z): z = smallest eigenvector of sum n n^T, x = largest; right-handed."""
     scatter = normals.T @ normals
     _, vecs = np.linalg.eigh(scatter)  # ascending
-    z, x = vecs[:, 0], vecs[:, 2]
-    # Deterministic signs: the largest |component| of each axis is positive.
-    z = z * np.sign(z[np.argmax(np.abs(z))])
-    x = x * np.sign(x[np.argmax(np.abs(x))])
+    # Deterministic signs: the largest |component| of each axis is positive (the first of equal
+    # ones, as np.argmax; in Python floats: numpy's calls on three numbers cost more than the eigh).
+    z, x = _positive(vecs[:, 0].tolist()), _positive(vecs[:, 2].tolist())
     y = [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]]   # np.cross(z, x)
     return np.array([x, y, z])
+
+
+def _positive(v: list) -> list:
+    """`v * np.sign(v[np.argmax(np.abs(v))])` for a vector of three floats."""
+    big = max(range(3), key=lambda i: abs(v[i]))
+    sign = (v[big] > 0) - (v[big] < 0)
+    return [c * sign for c in v]
 
 
 def hough_coordinates(normals: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
