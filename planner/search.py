@@ -89,7 +89,8 @@ def _approach_basis(x: np.ndarray, reference: np.ndarray, fallback: np.ndarray) 
 
 
 def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, margin: float = 0.0,
-                   widths: np.ndarray | None = None, openings: np.ndarray | None = None) -> np.ndarray:
+                   widths: np.ndarray | None = None, openings: np.ndarray | None = None,
+                   hint: np.ndarray | None = None) -> np.ndarray:
     """(k,) reason for (k, 4, 4) poses: 0 clear, Reason.PALM, or Reason.FINGER (a plate hit).
 
     obstacles : (u, 3) points of the object, object frame. margin : m, the hand grows by this
@@ -101,7 +102,9 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, m
     closing sweep is checked too (an obstacle between a plate's open position and its contact
     face, more than 2 x `margin` off the face, would be hit while closing). openings : (k,) m,
     the plates' separation on the way in (a pre-grasp opening); None: fully open. The palm keeps
-    its full width at any opening.
+    its full width at any opening. hint : (k,) int64, in and out: per pose an obstacle to test
+    first (-1: none); on return, the obstacle its palm hit (-1: no palm hit). The back-offs pass
+    each pose's hit on to its shifted pose, which mostly hits it again (issue 12).
     """
     poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 4, 4)
     obstacles = np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 3)
@@ -114,14 +117,27 @@ def hand_clearance(poses: np.ndarray, obstacles: np.ndarray, gripper: Gripper, m
     else:
         half_open = np.asarray(openings, dtype=float).reshape(len(poses)) / 2
         plate_out = half_open + gripper.finger_thickness + margin
-    return _clearance_kernel(poses, np.ascontiguousarray(obstacles.T), np.ascontiguousarray(half_width), sweep,
+    hint = _NO_HINT if hint is None else hint
+    return _clearance_kernel(poses, np.ascontiguousarray(obstacles.T), hint, np.ascontiguousarray(half_width), sweep,
                              grown.palm.hi[0], grown.palm.hi[1], grown.palm.hi[2], grown.plate_pos.hi[2],
                              np.ascontiguousarray(half_open), np.ascontiguousarray(plate_out), 2 * margin,
                              exact.plate_pos.hi[2])
 
 
+_NO_HINT = np.zeros(0, np.int64)
+
+
 @njit(cache=True, nogil=True)
-def _clearance_kernel(poses, columns, half_width, sweep, slab_x, slab_y, palm_z, tip_z, half_open,
+def _palm_hit(R, q, ox, oy, oz, off_x, off_y, off_z, slab_x, slab_y, palm_z):   # pragma: no cover (compiled)
+    """Whether obstacle q is in pose R's palm footprint behind its front (the block test's terms)."""
+    ly = abs(R[0, 1] * ox[q] + R[1, 1] * oy[q] + R[2, 1] * oz[q] - off_y)
+    lx = abs(R[0, 0] * ox[q] + R[1, 0] * oy[q] + R[2, 0] * oz[q] - off_x)
+    lz = R[0, 2] * ox[q] + R[1, 2] * oy[q] + R[2, 2] * oz[q] - off_z
+    return (not ly > slab_y) and (not lx > slab_x) and lz <= palm_z
+
+
+@njit(cache=True, nogil=True)
+def _clearance_kernel(poses, columns, hint, half_width, sweep, slab_x, slab_y, palm_z, tip_z, half_open,
                       plate_out, sweep_gap, sweep_z):   # pragma: no cover (compiled)
     """Per pose, whether any obstacle (columns (3, u)) hits the palm, else any a plate; half_open,
     plate_out (k,): each pose's plate slab, inner face to grown outer face.
@@ -130,8 +146,10 @@ def _clearance_kernel(poses, columns, half_width, sweep, slab_x, slab_y, palm_z,
     vectorises the block), and a pose stops at the first block holding a palm hit. The scan
     starts at the block that stopped the pose before: neighbouring poses (the rotations about one
     voxel's normal) mostly hit the same surface. The answer is whether any obstacle hits, so the
-    order changes nothing but the time (paper box: 5.6 -> 2.9 ms per plan)."""
+    order changes nothing but the time (paper box: 5.6 -> 2.9 ms per plan). A pose's `hint`
+    obstacle (see `hand_clearance`) is tried before any block."""
     k, u = poses.shape[0], columns.shape[1]
+    hinted = hint.shape[0] > 0
     out = np.zeros(k, np.int64)
     ox, oy, oz = columns[0], columns[1], columns[2]
     block = 64
@@ -146,6 +164,9 @@ def _clearance_kernel(poses, columns, half_width, sweep, slab_x, slab_y, palm_z,
         off_x = ax0 * R[0, 3] + ax1 * R[1, 3] + ax2 * R[2, 3]
         off_y = ay0 * R[0, 3] + ay1 * R[1, 3] + ay2 * R[2, 3]
         off_z = az0 * R[0, 3] + az1 * R[1, 3] + az2 * R[2, 3]
+        if hinted and hint[p] >= 0 and _palm_hit(R, hint[p], ox, oy, oz, off_x, off_y, off_z, slab_x, slab_y, palm_z):
+            out[p] = 3                                   # Reason.PALM, whatever the other obstacles
+            continue
         inner, ho, po = half_width[p] + sweep_gap, half_open[p], plate_out[p]
         palm, plate = 0, 0
         for i in range(n_blocks):
@@ -165,6 +186,13 @@ def _clearance_kernel(poses, columns, half_width, sweep, slab_x, slab_y, palm_z,
                 first = b
                 break
         out[p] = 3 if palm else (4 if plate else 0)     # Reason.PALM beats Reason.FINGER
+        if hinted:
+            hint[p] = -1
+            if palm:                                     # the block's first palm hit, for the next try
+                for q in range(first * block, min(first * block + block, u)):
+                    if _palm_hit(R, q, ox, oy, oz, off_x, off_y, off_z, slab_x, slab_y, palm_z):
+                        hint[p] = q
+                        break
     return out
 
 
@@ -273,9 +301,10 @@ def _held_height(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, grip
 
 
 def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: PlannerConfig,
-                openings=None) -> np.ndarray:
+                openings=None, hint=None) -> np.ndarray:
     """Apply the cone, support and clearance tests, cheapest first, to poses whose `reason` is 0;
-    openings (k,) m: the plates' separation on the way in, None fully open."""
+    openings (k,) m: the plates' separation on the way in, None fully open; hint (k,) int64: the
+    clearance test's per-pose obstacle hints, in and out (`hand_clearance`)."""
     sub = (lambda i: None) if openings is None else (lambda i: openings[i])
     reason = reason.copy()
     if config.approach_cone is not None:
@@ -289,13 +318,16 @@ def _pose_tests(poses, widths, reason, obstacles, gripper: Gripper, config: Plan
         reason[test[hit]] = Reason.SUPPORT
     if config.check_palm:
         test = np.flatnonzero(reason == 0)
+        h = None if hint is None else hint[test]
         reason[test] = hand_clearance(poses[test], obstacles, gripper, config.clearance_margin, widths[test],
-                                      sub(test))
+                                      sub(test), h)
+        if hint is not None:
+            hint[test] = h
     return reason
 
 
 def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: PointGrid, kdtree, obstacles,
-              gripper: Gripper, config: PlannerConfig, openings=None, band=None):
+              gripper: Gripper, config: PlannerConfig, openings=None, band=None, hint=None):
     """Retry rejected poses with the hand backed off along -approach (the contact then sits
     toward the plates' tips, as GPD does): per pose the first offset at which every test passes.
 
@@ -310,7 +342,7 @@ def _back_off(poses, widths, areas, reason, backoff, points, normals, grid: Poin
         if len(retry) == 0:
             break
         _accept_shifted(retry, np.full(len(retry), frac * gripper.finger_length), poses, widths, areas, reason,
-                        backoff, points, normals, grid, kdtree, obstacles, gripper, config, openings, band)
+                        backoff, points, normals, grid, kdtree, obstacles, gripper, config, openings, band, hint)
 
 
 _RETRIED = (Reason.AREA, Reason.PALM, Reason.FINGER, Reason.SUPPORT)   # what moving the hand back can change
@@ -325,15 +357,19 @@ def _retried(reason: np.ndarray) -> np.ndarray:
 
 
 def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
-                    obstacles, gripper: Gripper, config: PlannerConfig, openings=None, band=None) -> None:
+                    obstacles, gripper: Gripper, config: PlannerConfig, openings=None, band=None,
+                    hint=None) -> None:
     """Move poses[retry] back by `distance` (m, per pose) along -approach and accept, in place,
     those that pass every test; support and clearance run first, so the contact area is only
     computed for the few shifted poses that clear. band : a `_Band` that keeps, per pose, the
     first shifted pose only the offer band accepts (issue 9)."""
     shifted = poses[retry].copy()
     shifted[:, :3, 3] -= distance[:, None] * shifted[:, :3, 2]
+    h = None if hint is None else hint[retry]           # each pose's last palm hit, tried first
     ok = _pose_tests(shifted, widths[retry], np.zeros(len(retry), np.int64), obstacles, gripper, config,
-                     None if openings is None else openings[retry]) == 0
+                     None if openings is None else openings[retry], h) == 0
+    if hint is not None:
+        hint[retry] = h
     retry, shifted, distance = retry[ok], shifted[ok], distance[ok]
     if len(retry) == 0:
         return
@@ -350,7 +386,7 @@ def _accept_shifted(retry, distance, poses, widths, areas, reason, backoff, poin
 
 
 def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles,
-                         gripper: Gripper, config: PlannerConfig, openings=None, band=None):
+                         gripper: Gripper, config: PlannerConfig, openings=None, band=None, hint=None):
     """Retry still-rejected poses backed off just far enough that the hand's lowest corner clears
     the support by `support_margin` (issue 9: a phone or a wrench lying flat is held at the plates'
     tips). Only approaches toward the support, and at most `support_backoff_max` x finger_length."""
@@ -361,7 +397,7 @@ def _back_off_to_support(poses, widths, areas, reason, backoff, points, normals,
     distance = (config.support_margin + 1e-4 - lowest) / np.maximum(down, 1e-9)
     fit = (down > 0.5) & (distance > 0) & (distance <= config.support_backoff_max * gripper.finger_length)
     _accept_shifted(retry[fit], distance[fit], poses, widths, areas, reason, backoff, points, normals, grid, kdtree,
-                    obstacles, gripper, config, openings, band)
+                    obstacles, gripper, config, openings, band, hint)
 
 
 def search_candidates(voxels: VoxelGrid, opposing: Opposing, points, normals, frame: np.ndarray,
@@ -500,12 +536,13 @@ def _clear_poses(poses, widths, areas, reason, openings, points, normals, grid, 
             band.keep(test, loose & ~good, poses[test], areas[test], 0.0)
             cleared = test[good]
         reason[cleared] = Reason.AREA   # held back from the tests below, which they passed
-    reason = _pose_tests(poses, widths, reason, obstacles, gripper, config, opens)
+    hint = np.full(len(poses), -1, np.int64)     # each pose's palm hit, for its backed-off tries
+    reason = _pose_tests(poses, widths, reason, obstacles, gripper, config, opens, hint)
     reason[cleared] = 0
     backoff = np.zeros(len(poses))
     _back_off(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles, gripper, config, opens,
-              band)
+              band, hint)
     if config.support_backoff and config.support_plane is not None:
         _back_off_to_support(poses, widths, areas, reason, backoff, points, normals, grid, kdtree, obstacles,
-                             gripper, config, opens, band)
+                             gripper, config, opens, band, hint)
     return poses, areas, reason, backoff, band

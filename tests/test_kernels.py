@@ -142,6 +142,15 @@ def test_clearance_kernel_gives_the_numpy_definition_reasons(sweep):
     np.testing.assert_array_equal(hand_clearance(poses[by_x], obstacles, GRIPPER, 0.005,
                                                  None if widths is None else widths[by_x]), want[by_x])
     assert not hand_clearance(poses, obstacles[:0], GRIPPER, 0.005, widths).any()
+    # hints (an obstacle to try first per pose) change nothing but the time; on return they name
+    # an obstacle in the palm's footprint behind its front where the palm hits, else -1
+    hint = rng.integers(-1, len(obstacles), k)
+    np.testing.assert_array_equal(hand_clearance(poses, obstacles, GRIPPER, 0.005, widths, hint=hint), want)
+    palm = want == 3
+    assert (hint[~palm] == -1).all() and (hint[palm] >= 0).all() and palm.any()
+    local = np.einsum("kji,kj->ki", poses[palm, :3, :3], obstacles[hint[palm]] - poses[palm, :3, 3])
+    front = -(GRIPPER.finger_length / 2 + GRIPPER.palm_clearance) + 0.005
+    assert (local[:, 2] <= front).all() and (np.abs(local[:, 1]) <= GRIPPER.finger_width / 2 + 0.005).all()
     openings = rng.uniform(0.02, GRIPPER.max_opening, k)        # per-pose slabs (pre-grasp openings)
     for u in (1, 63, 64, 65, 129):                               # partial, whole and one-over blocks
         np.testing.assert_array_equal(hand_clearance(poses, obstacles[:u], GRIPPER, 0.005, widths, openings),
