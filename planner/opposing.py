@@ -118,6 +118,19 @@ def _candidates(c, n, query, radius, plane, half_w, tan_cone, reach, min_depth, 
     return out_a[:k].copy(), out_b[:k].copy()
 
 
+@njit(cache=True, nogil=True)
+def _first_pairs(a, b, d, thin, wide, v):   # pragma: no cover (compiled)
+    """(v,) per voxel the index of its first pair in the order (wide, thin, d, b), -1 where it has
+    none: what a lexsort by voxel then those keys puts first (a pair's (a, b) is unique, so there
+    are no ties), without sorting them all (issue 12: the sort was a fifth of the pruning)."""
+    best = np.full(v, -1, np.int64)
+    for i in range(a.shape[0]):
+        j = best[a[i]]
+        if j < 0 or (wide[i], thin[i], d[i], b[i]) < (wide[j], thin[j], d[j], b[j]):
+            best[a[i]] = i
+    return best
+
+
 def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = PlannerConfig()) -> Opposing:
     """Nearest opposing voxel of every voxel, by a KD-tree ball query around each search region."""
     v = len(voxels)
@@ -162,9 +175,8 @@ def find_opposing(voxels: VoxelGrid, gripper: Gripper, config: PlannerConfig = P
     wide = np.einsum("ij,ij->i", np.take(n, a, axis=0), np.take(n, b, axis=0)) > -np.cos(config.opposing_max_angle)
     keep_pair = np.flatnonzero(~wide | (np.take(voxels.labels, a) != PLANE))
     a, b, d, thin, wide = a[keep_pair], b[keep_pair], d[keep_pair], thin[keep_pair], wide[keep_pair]
-    order = np.lexsort((b, d, thin, wide, a))
-    a, b, d = a[order], b[order], d[order]
-    first = np.unique(a, return_index=True)[1]
+    first = _first_pairs(a, b, d, thin, wide, v)    # per voxel, as np.lexsort((b, d, thin, wide, a)) orders them
+    first = first[first >= 0]
     partner[a[first]] = b[first]
     depth[a[first]] = d[first]
     keep = depth <= gripper.max_opening

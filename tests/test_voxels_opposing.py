@@ -79,3 +79,21 @@ def test_same_facing_plates_are_pruned():
     nrm = np.abs(nrm)                                # both faces point +x: nothing opposes
     opp = find_opposing(_voxels(pts, nrm), Gripper(), PlannerConfig())
     assert not opp.keep[_voxels(pts, nrm).centers[:, 0] > 0].any()
+
+
+def test_first_pairs_is_the_lexsort_order_without_sorting():
+    """The pruning's partner choice: per voxel the first of its pairs by (wide, thin, depth, b), as
+    np.lexsort((b, d, thin, wide, a)) then np.unique(a) picks it, ties in depth included."""
+    from opgrasp.planner.opposing import _first_pairs
+    rng = np.random.default_rng(5)
+    for trial in range(50):
+        n, v = int(rng.integers(0, 200)), 15
+        a = rng.integers(0, v, n)
+        b = rng.permutation(500)[:n]
+        d = rng.choice([0.01, 0.02, 0.03], n) if trial % 2 else rng.random(n)
+        thin, wide = rng.random(n) < 0.3, rng.random(n) < 0.3
+        order = np.lexsort((b, d, thin, wide, a))
+        first = np.unique(a[order], return_index=True)[1]
+        want = np.full(v, -1)
+        want[a[order][first]] = order[first]
+        np.testing.assert_array_equal(_first_pairs(a, b, d, thin, wide, v), want)
