@@ -14,7 +14,6 @@ Run: python -m opgrasp.experiments.bench_cores [--objects box,cylinder] [--round
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path

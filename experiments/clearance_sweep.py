@@ -15,7 +15,6 @@ OUT/sweep.md; each batch's folder stays under OUT/runs/ (summaries only are wort
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 LOW = ("phone,wrench,hammer,hex_bar,pebble_4,soap_bar,remote,tuna_can,rock_cluster,toothpaste,donut,"

@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from opgrasp.machine import machine_info
 from opgrasp.planner.grasps import write_json_atomic

@@ -178,7 +178,6 @@ def _paper_cylinder(seed: int, gripper) -> dict:
 
 def _planner_config():
     """The paper's search: `PlannerConfig.paper()` once that preset exists, else the default."""
-    from opgrasp.planner.config import PlannerConfig
     return PlannerConfig.paper() if hasattr(PlannerConfig, "paper") else PlannerConfig()
 
 

@@ -193,7 +193,6 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
     if physics_set:
         out["physics_set"] = _plain(physics_set)
     if validate:   # sim/validate.py: the K best under N perturbations each, reordered by robust success
-        from opgrasp.sim.validate import ValidationConfig
         vc = ValidationConfig(top=int(validate), trials=int(validate_trials), seed=int(seed),
                               nominal=validate_nominal, **pads,
                               **({} if validate_max is None else {"max_candidates": int(validate_max)}),
@@ -201,7 +200,6 @@ def batch_settings(*, planner: str = "paper", protocol: str = "table", top: int 
         out["validate"] = config_to_dict(vc)
     if eval_perturbations:   # held-out evaluation: the simulated head under M fresh perturbations (issue 9)
         from opgrasp.sim.batch import heldout_config
-        from opgrasp.sim.validate import ValidationConfig
         base = config_from_dict(ValidationConfig, out["validate"]) if validate else \
             (ValidationConfig(**pads) if pads else None)     # --friction's range without validation too
         hc = heldout_config(eval_perturbations, int(seed) + 1 if eval_seed is None else eval_seed, base,

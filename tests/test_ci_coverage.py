@@ -1,9 +1,6 @@
 """What CI claimed but never ran (issue 11): the viewer's scene-building path without a display,
 and a fixed seeded subset of the `slow` physics sweep in the default suite."""
-import json
-
 import numpy as np
-import pytest
 
 from opgrasp.cli import main
 
