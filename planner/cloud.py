@@ -168,7 +168,7 @@ def _sampled_face_normals(mesh: trimesh.Trimesh, faces: np.ndarray, crosses: np.
     normals, valid = trimesh.triangles.normals(crosses=crosses if unique is None else crosses[unique])
     padded = np.zeros((len(crosses) if unique is None else len(unique), 3))
     padded[valid] = normals                      # a degenerate face has a zero normal, as in trimesh
-    return padded[np.asarray(back).reshape(-1)]
+    return padded[back.reshape(-1)]
 
 
 _CACHED_FACES = 4096   # faces whose area table (32 kB) stays in L1/L2: sorting the queries first only costs

@@ -165,7 +165,7 @@ def _fit_kernel(coords, pick, idx, members):   # pragma: no cover (compiled)
 
 @njit(cache=True, nogil=True)
 def _inverse_matrix(c):   # pragma: no cover (compiled)
-    """`_inverse` in compiled code: the symmetric inverse as a (3, 3) array."""
+    """The inverse of a symmetric 3 x 3 matrix as a (3, 3) array (`_inverse3`: no LAPACK call per bin)."""
     _, i00, i01, i02, i11, i12, i22 = _inverse3(c)
     out = np.empty((3, 3))
     out[0, 0], out[0, 1], out[0, 2] = i00, i01, i02

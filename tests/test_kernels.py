@@ -176,7 +176,8 @@ def test_pca_kernel_matches_eigh_and_handles_degenerate_neighbourhoods():
     assert np.abs(pca_normals(line, neighbours(line, 5))[0][:, 0]).max() < 1e-12   # perpendicular to the line
 
 
-@pytest.mark.parametrize("name", ["box", "box-quadric"])   # the box's mesh holds face normals, the other not
+# the box's mesh holds face normals, the others not; the cylinder has fewer faces (512) than samples
+@pytest.mark.parametrize("name", ["box", "box-quadric", "cylinder"])
 def test_mesh_sampler_draws_trimesh_samples_and_normals_bit_for_bit(name):
     mesh, fresh = load_builtin(name).mesh, load_builtin(name).mesh
     want = trimesh.sample.sample_surface(mesh, 4000, seed=np.random.default_rng(7))
